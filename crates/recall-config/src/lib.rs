@@ -1,0 +1,423 @@
+//! Run configuration. A run is described by a TOML file whose every key has the
+//! paper's value as its default (PAPER.md, "Hyperparameters"), so a config file only
+//! says how a run differs: `configs/algos/td3.toml` is a few lines.
+//!
+//! Loading is strict: an unknown key, a wrong type or an impossible value is an error
+//! that names the key (`algo.gamma = 1.5 is out of range: ...`). Single keys can be
+//! overridden from the command line with `key.path=value` (see [`RunConfig::load`]).
+#![forbid(unsafe_code)]
+
+use std::path::Path;
+
+use recall_env::TaskId;
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read config file {path}: {source}")]
+    Read { path: String, source: std::io::Error },
+    #[error("config {origin} is not valid TOML: {message}")]
+    Syntax { origin: String, message: String },
+    #[error("config {origin}, key `{key}`: {message}")]
+    Key { origin: String, key: String, message: String },
+    #[error("override `{0}` must look like key.path=value, e.g. algo.history_length=3")]
+    OverrideSyntax(String),
+}
+
+/// Everything that defines a run. Its serialized form is the run's `config.json`/`config.toml`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunConfig {
+    /// The experiment name, as Spinning Up's `exp_name`; run directories and plot legends use it.
+    pub exp_name: String,
+    /// Seeds networks, exploration, environments and sensor models.
+    pub seed: u64,
+    /// The task and its sensor model, e.g. `Pendulum/POMDP-FLK(0.2)`.
+    pub task: TaskId,
+    pub algo: AlgoConfig,
+    pub network: NetworkConfig,
+    pub train: TrainConfig,
+    pub replay: ReplayConfig,
+}
+
+/// Which update and which networks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Algorithm {
+    /// The recurrent actor-critic with TD3 optimisation (the paper's Full).
+    LstmTd3,
+    /// TD3 on the current observation; with the switches off it is DDPG.
+    Td3,
+    /// TD3 on the current observation concatenated with a window of past ones.
+    Td3Ow,
+    /// Soft actor-critic on the current observation.
+    Sac,
+}
+
+/// The recurrent cell of the memory extractor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MemoryCell {
+    Lstm,
+    Gru,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AlgoConfig {
+    pub name: Algorithm,
+    /// `l`: past (observation, action) pairs the memory (or the window of TD3-OW) sees; 0 = a zero dummy history.
+    pub history_length: usize,
+    /// Past actions in the history (false = Full−PA); for TD3-OW, true = TD3-OW-AddPastAct.
+    pub past_actions: bool,
+    /// The current-feature-extraction branch (false = Full−CFE).
+    pub current_feature: bool,
+    /// Two critics and the clipped double-Q target (false = Full−DC).
+    pub double_critic: bool,
+    /// Target policy smoothing noise (false = Full−TPS).
+    pub target_smoothing: bool,
+    /// Critic updates per actor and target update.
+    pub policy_delay: usize,
+    pub gamma: f64,
+    /// Polyak step of the target networks.
+    pub tau: f64,
+    pub actor_lr: f64,
+    pub critic_lr: f64,
+    pub batch_size: usize,
+    /// Standard deviation of the Gaussian exploration noise added to actions.
+    pub act_noise: f64,
+    /// Standard deviation and clip of the target policy smoothing noise.
+    pub target_noise: f64,
+    pub noise_clip: f64,
+    /// SAC's entropy coefficient; fixed unless `sac_auto_alpha`.
+    pub sac_alpha: f64,
+    pub sac_auto_alpha: bool,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NetworkConfig {
+    /// Memory extraction: Linear+ReLU layers before the recurrent cell.
+    pub memory_pre: Vec<usize>,
+    pub memory_cell: MemoryCell,
+    /// Hidden size of the recurrent cell.
+    pub memory_size: usize,
+    /// Current feature extraction: Linear+ReLU layers on o (actor) or (o, a) (critic).
+    pub current: Vec<usize>,
+    /// Perception integration: Linear+ReLU layers before the output.
+    pub integrate: Vec<usize>,
+    /// Hidden layers of the MLP baselines (TD3, DDPG, SAC, TD3-OW).
+    pub mlp: Vec<usize>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Schedule {
+    /// Act `update_every` steps, then do as many updates: the paper's sequential algorithm.
+    Sync,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    pub total_steps: usize,
+    /// Uniform random actions for this many environment steps.
+    pub start_steps: usize,
+    /// No update before this many environment steps.
+    pub update_after: usize,
+    /// Updates are done `update_every` at a time, every `update_every` steps.
+    pub update_every: usize,
+    /// An epoch ends every this many steps with deterministic test episodes.
+    pub steps_per_epoch: usize,
+    pub test_episodes: usize,
+    /// Episodes are cut (truncated) at this length, or at the task's own limit if shorter.
+    pub max_episode_steps: usize,
+    pub schedule: Schedule,
+    /// Threads for the learner's tensor maths.
+    pub threads: usize,
+    /// Write a checkpoint every this many epochs (0 = only at the end).
+    pub checkpoint_every: usize,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReplayConfig {
+    /// Transitions held; the oldest are overwritten.
+    pub capacity: usize,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        Self {
+            exp_name: "lstm-td3".into(),
+            seed: 0,
+            task: "Pendulum/POMDP-FLK(0.2)".parse().expect("the default task name parses"),
+            algo: AlgoConfig::default(),
+            network: NetworkConfig::default(),
+            train: TrainConfig::default(),
+            replay: ReplayConfig::default(),
+        }
+    }
+}
+
+impl Default for AlgoConfig {
+    fn default() -> Self {
+        Self {
+            name: Algorithm::LstmTd3,
+            history_length: 5,
+            past_actions: true,
+            current_feature: true,
+            double_critic: true,
+            target_smoothing: true,
+            policy_delay: 2,
+            gamma: 0.99,
+            tau: 0.005,
+            actor_lr: 1e-3,
+            critic_lr: 1e-3,
+            batch_size: 100,
+            act_noise: 0.1,
+            target_noise: 0.2,
+            noise_clip: 0.5,
+            sac_alpha: 0.2,
+            sac_auto_alpha: false,
+        }
+    }
+}
+
+impl Default for NetworkConfig {
+    fn default() -> Self {
+        Self {
+            memory_pre: vec![128],
+            memory_cell: MemoryCell::Lstm,
+            memory_size: 128,
+            current: vec![128],
+            integrate: vec![128, 128],
+            mlp: vec![256, 256],
+        }
+    }
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            total_steps: 1_000_000,
+            start_steps: 10_000,
+            update_after: 1_000,
+            update_every: 50,
+            steps_per_epoch: 4_000,
+            test_episodes: 10,
+            max_episode_steps: 1_000,
+            schedule: Schedule::Sync,
+            threads: 1,
+            checkpoint_every: 1,
+        }
+    }
+}
+
+impl Default for ReplayConfig {
+    fn default() -> Self {
+        Self { capacity: 1_000_000 }
+    }
+}
+
+impl AlgoConfig {
+    /// The history length the algorithm actually reads: `l` for LSTM-TD3 and TD3-OW,
+    /// none for the baselines that see only the current observation.
+    pub fn history_length_used(&self) -> usize {
+        match self.name {
+            Algorithm::LstmTd3 | Algorithm::Td3Ow => self.history_length,
+            Algorithm::Td3 | Algorithm::Sac => 0,
+        }
+    }
+}
+
+impl RunConfig {
+    /// Reads a config file (or the defaults when `path` is `None`), applies `key=value`
+    /// overrides in order, and validates the result.
+    pub fn load(path: Option<&Path>, overrides: &[String]) -> Result<Self, ConfigError> {
+        let (origin, text) = match path {
+            Some(path) => {
+                let text = std::fs::read_to_string(path)
+                    .map_err(|source| ConfigError::Read { path: path.display().to_string(), source })?;
+                (path.display().to_string(), text)
+            }
+            None => ("(defaults)".to_string(), String::new()),
+        };
+        Self::from_toml(&origin, &text, overrides)
+    }
+
+    /// Parses TOML text, applies overrides and validates; `origin` names the text in errors.
+    pub fn from_toml(origin: &str, text: &str, overrides: &[String]) -> Result<Self, ConfigError> {
+        let mut table: toml::Table =
+            text.parse().map_err(|e: toml::de::Error| ConfigError::Syntax { origin: origin.into(), message: e.to_string() })?;
+        for item in overrides {
+            apply_override(&mut table, item)?;
+        }
+        let config: Self = serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| ConfigError::Key {
+            origin: origin.into(),
+            key: e.path().to_string(),
+            message: e.into_inner().to_string(),
+        })?;
+        config.validate().map_err(|(key, message)| ConfigError::Key { origin: origin.into(), key: key.into(), message })?;
+        Ok(config)
+    }
+
+    /// The config as TOML, as written into a run directory.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a RunConfig always serializes")
+    }
+
+    /// Checks the values that types alone cannot, naming the first key that is wrong.
+    fn validate(&self) -> Result<(), (&'static str, String)> {
+        let a = &self.algo;
+        let t = &self.train;
+        let unit = |key: &'static str, v: f64| {
+            if (0.0..=1.0).contains(&v) { Ok(()) } else { Err((key, format!("{v} is out of range: it must lie in [0, 1]"))) }
+        };
+        let positive = |key: &'static str, v: f64| {
+            if v > 0.0 && v.is_finite() { Ok(()) } else { Err((key, format!("{v} must be a number above 0"))) }
+        };
+        let non_negative = |key: &'static str, v: f64| {
+            if v >= 0.0 && v.is_finite() { Ok(()) } else { Err((key, format!("{v} must be a number, 0 or above"))) }
+        };
+        unit("algo.gamma", a.gamma)?;
+        unit("algo.tau", a.tau)?;
+        positive("algo.actor_lr", a.actor_lr)?;
+        positive("algo.critic_lr", a.critic_lr)?;
+        positive("algo.batch_size", a.batch_size as f64)?;
+        positive("algo.policy_delay", a.policy_delay as f64)?;
+        non_negative("algo.act_noise", a.act_noise)?;
+        non_negative("algo.target_noise", a.target_noise)?;
+        non_negative("algo.noise_clip", a.noise_clip)?;
+        non_negative("algo.sac_alpha", a.sac_alpha)?;
+        let recurrent = a.name == Algorithm::LstmTd3;
+        if !recurrent && !a.current_feature {
+            return Err(("algo.current_feature", "only lstm-td3 has a current-feature branch to remove".into()));
+        }
+        if a.name == Algorithm::Sac && (!a.double_critic || !a.target_smoothing) {
+            return Err(("algo.double_critic", "sac always uses two critics and no target smoothing switch".into()));
+        }
+        let n = &self.network;
+        for (key, layers) in
+            [("network.memory_pre", &n.memory_pre), ("network.current", &n.current), ("network.integrate", &n.integrate), ("network.mlp", &n.mlp)]
+        {
+            if layers.contains(&0) {
+                return Err((key, "a layer of width 0 cannot learn anything".into()));
+            }
+        }
+        positive("network.memory_size", n.memory_size as f64)?;
+        positive("train.total_steps", t.total_steps as f64)?;
+        positive("train.update_every", t.update_every as f64)?;
+        positive("train.steps_per_epoch", t.steps_per_epoch as f64)?;
+        positive("train.max_episode_steps", t.max_episode_steps as f64)?;
+        positive("train.threads", t.threads as f64)?;
+        if t.update_after < a.batch_size {
+            return Err(("train.update_after", format!("{} is below algo.batch_size {}", t.update_after, a.batch_size)));
+        }
+        if self.replay.capacity < a.batch_size {
+            return Err(("replay.capacity", format!("{} is below algo.batch_size {}", self.replay.capacity, a.batch_size)));
+        }
+        Ok(())
+    }
+}
+
+/// Sets `a.b.c = value` in the table; the value is read as TOML (`3`, `true`,
+/// `[64, 64]`, `"lstm-td3"`), and as a plain string when it is not valid TOML.
+fn apply_override(table: &mut toml::Table, item: &str) -> Result<(), ConfigError> {
+    let (path, raw) = item.split_once('=').ok_or_else(|| ConfigError::OverrideSyntax(item.into()))?;
+    let keys: Vec<&str> = path.trim().split('.').map(str::trim).collect();
+    if keys.iter().any(|k| k.is_empty()) {
+        return Err(ConfigError::OverrideSyntax(item.into()));
+    }
+    let value = format!("v = {}", raw.trim())
+        .parse::<toml::Table>()
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(raw.trim().into()));
+    let (last, parents) = keys.split_last().expect("split of a non-empty path");
+    let mut node = table;
+    for key in parents {
+        let entry = node.entry(key.to_string()).or_insert_with(|| toml::Value::Table(Default::default()));
+        node = entry.as_table_mut().ok_or_else(|| ConfigError::Key {
+            origin: "override".into(),
+            key: path.trim().into(),
+            message: format!("`{key}` is a value, not a section"),
+        })?;
+    }
+    node.insert(last.to_string(), value);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn key_error(text: &str, overrides: &[&str]) -> (String, String) {
+        let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+        match RunConfig::from_toml("test", text, &overrides) {
+            Err(ConfigError::Key { key, message, .. }) => (key, message),
+            other => panic!("expected a key error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn defaults_are_the_papers_hyperparameters() {
+        let c = RunConfig::default();
+        assert_eq!((c.algo.gamma, c.algo.tau, c.algo.batch_size, c.algo.policy_delay), (0.99, 0.005, 100, 2));
+        assert_eq!((c.algo.actor_lr, c.algo.critic_lr, c.algo.act_noise), (1e-3, 1e-3, 0.1));
+        assert_eq!((c.algo.target_noise, c.algo.noise_clip, c.algo.sac_alpha), (0.2, 0.5, 0.2));
+        assert_eq!((c.train.start_steps, c.train.update_after, c.train.update_every), (10_000, 1_000, 50));
+        assert_eq!((c.train.steps_per_epoch, c.train.test_episodes, c.train.max_episode_steps), (4_000, 10, 1_000));
+        assert_eq!(c.replay.capacity, 1_000_000);
+        assert_eq!((c.network.memory_pre.as_slice(), c.network.memory_size), (&[128][..], 128));
+        assert_eq!((c.network.current.as_slice(), c.network.integrate.as_slice()), (&[128][..], &[128, 128][..]));
+        assert_eq!(RunConfig::from_toml("empty", "", &[]).unwrap(), c);
+    }
+
+    #[test]
+    fn a_config_round_trips_through_toml() {
+        let mut c = RunConfig::default();
+        c.algo.name = Algorithm::Td3Ow;
+        c.network.memory_cell = MemoryCell::Gru;
+        c.task = "Pendulum(max_steps=300)/POMDP-RV+POMDP-RN(0.3)".parse().unwrap();
+        assert_eq!(RunConfig::from_toml("round trip", &c.to_toml(), &[]).unwrap(), c);
+    }
+
+    #[test]
+    fn unknown_keys_and_wrong_types_name_the_key() {
+        let (key, message) = key_error("[algo]\nhistory_lenght = 3\n", &[]);
+        assert_eq!(key, "algo.history_lenght");
+        assert!(message.contains("unknown field"), "{message}");
+        let (key, _) = key_error("[algo]\ngamma = \"high\"\n", &[]);
+        assert_eq!(key, "algo.gamma");
+        let (key, message) = key_error("task = \"Hoper\"\n", &[]);
+        assert_eq!(key, "task");
+        assert!(message.contains("known tasks"), "{message}");
+        let (key, _) = key_error("[algo]\nname = \"ppo\"\n", &[]);
+        assert_eq!(key, "algo.name");
+    }
+
+    #[test]
+    fn impossible_values_name_the_key() {
+        assert_eq!(key_error("[algo]\ngamma = 1.5\n", &[]).0, "algo.gamma");
+        assert_eq!(key_error("[algo]\nbatch_size = 0\n", &[]).0, "algo.batch_size");
+        assert_eq!(key_error("[network]\nmlp = [256, 0]\n", &[]).0, "network.mlp");
+        assert_eq!(key_error("[train]\nupdate_after = 10\n", &[]).0, "train.update_after");
+        assert_eq!(key_error("[algo]\nname = \"td3\"\ncurrent_feature = false\n", &[]).0, "algo.current_feature");
+    }
+
+    #[test]
+    fn overrides_set_single_keys_in_order() {
+        let overrides = ["algo.history_length=3", "network.mlp=[64, 64]", "algo.name=td3", "task=Pendulum/POMDP-RV"]
+            .map(String::from);
+        let c = RunConfig::from_toml("test", "seed = 4\n[algo]\nhistory_length = 1\n", &overrides).unwrap();
+        assert_eq!((c.seed, c.algo.history_length, c.algo.name), (4, 3, Algorithm::Td3));
+        assert_eq!(c.network.mlp, vec![64, 64]);
+        assert_eq!(c.task.to_string(), "Pendulum/POMDP-RV");
+        assert_eq!(key_error("", &["algo.history_length=-1"]).0, "algo.history_length");
+        assert!(matches!(
+            RunConfig::from_toml("test", "", &["algo.gamma".to_string()]),
+            Err(ConfigError::OverrideSyntax(_))
+        ));
+    }
+}

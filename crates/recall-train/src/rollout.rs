@@ -1,0 +1,136 @@
+//! An episode in progress: the environment, the current observation, the history window
+//! the policy sees, and the episode's return and length. The trainer, and later the
+//! actor and evaluator roles, step through episodes with this one type, so acting sees
+//! `h_t^l` exactly as the learner samples it (zero history, length 0, at `t = 0`).
+
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use recall_algo::{AlgoError, Agent};
+use recall_env::{Env, EnvError, TaskSpec};
+use recall_replay::History;
+
+/// One step as it is stored: `(o_t, a_t, r_t, o_{t+1}, terminated, truncated)` plus the
+/// episode it belongs to.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepRecord {
+    pub episode: u64,
+    pub obs: Vec<f32>,
+    pub act: Vec<f32>,
+    pub reward: f64,
+    pub next_obs: Vec<f32>,
+    pub terminated: bool,
+    pub truncated: bool,
+}
+
+/// How the next action is chosen.
+pub enum Acting<'a> {
+    /// Uniform in the action bounds (the start steps).
+    Uniform(&'a mut ChaCha8Rng),
+    /// The policy with exploration noise (TD3 family) or sampling (SAC).
+    Explore(&'a Agent, &'a mut ChaCha8Rng),
+    /// The deterministic policy, as in test episodes.
+    Deterministic(&'a Agent),
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RolloutError {
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    #[error(transparent)]
+    Algo(#[from] AlgoError),
+}
+
+pub struct EpisodeRunner {
+    env: Box<dyn Env>,
+    spec: TaskSpec,
+    /// Episodes are truncated at this many steps (the task's limit or the config's, the smaller).
+    max_steps: usize,
+    history: History,
+    /// `o_t`, and the history row the policy reads (`[L, O]`, `[L, A]`).
+    obs: Vec<f32>,
+    hist_obs: Vec<f32>,
+    hist_act: Vec<f32>,
+    /// The episode's key in the replay store, its return and length so far.
+    pub episode: u64,
+    pub episode_return: f64,
+    pub episode_len: usize,
+}
+
+impl EpisodeRunner {
+    pub fn new(env: Box<dyn Env>, history_length: usize, max_steps: usize) -> Self {
+        let spec = env.spec().clone();
+        let window = history_length.max(1);
+        Self {
+            max_steps: max_steps.min(spec.max_episode_steps),
+            history: History::new(history_length, spec.obs_dim, spec.act_dim),
+            obs: vec![0.0; spec.obs_dim],
+            hist_obs: vec![0.0; window * spec.obs_dim],
+            hist_act: vec![0.0; window * spec.act_dim],
+            env,
+            spec,
+            episode: 0,
+            episode_return: 0.0,
+            episode_len: 0,
+        }
+    }
+
+    pub fn spec(&self) -> &TaskSpec {
+        &self.spec
+    }
+
+    /// Starts episode `episode` from reset seed `seed`.
+    pub fn reset(&mut self, episode: u64, seed: u64) -> Result<(), EnvError> {
+        self.env.reset(seed, &mut self.obs)?;
+        self.history.clear();
+        self.episode = episode;
+        self.episode_return = 0.0;
+        self.episode_len = 0;
+        Ok(())
+    }
+
+    /// Chooses an action, steps the environment and returns the transition. After a
+    /// step whose record is `terminated` or `truncated` the caller must `reset`.
+    pub fn step(&mut self, acting: Acting<'_>) -> Result<StepRecord, RolloutError> {
+        let act = match acting {
+            Acting::Uniform(rng) => {
+                let b = &self.spec.action_bounds;
+                (0..self.spec.act_dim).map(|i| rng.random_range(b.low[i]..=b.high[i])).collect()
+            }
+            Acting::Explore(agent, rng) => self.policy_action(agent, Some(rng))?,
+            Acting::Deterministic(agent) => self.policy_action(agent, None)?,
+        };
+        let mut next_obs = vec![0.0; self.spec.obs_dim];
+        let outcome = self.env.step(&act, &mut next_obs)?;
+        self.episode_len += 1;
+        self.episode_return += outcome.reward;
+        // A time limit is a truncation, never a terminal: the learner still bootstraps.
+        let truncated = !outcome.terminated && (outcome.truncated || self.episode_len >= self.max_steps);
+        self.history.push(&self.obs, &act).expect("the history was sized for this task");
+        let record = StepRecord {
+            episode: self.episode,
+            obs: std::mem::replace(&mut self.obs, next_obs.clone()),
+            act,
+            reward: outcome.reward,
+            next_obs,
+            terminated: outcome.terminated,
+            truncated,
+        };
+        Ok(record)
+    }
+
+    fn policy_action(&mut self, agent: &Agent, rng: Option<&mut ChaCha8Rng>) -> Result<Vec<f32>, AlgoError> {
+        let len = self.history.write_into(&mut self.hist_obs, &mut self.hist_act).expect("sized for this task");
+        agent.act(&self.obs, &self.hist_obs, &self.hist_act, len, rng)
+    }
+
+    /// Runs one deterministic episode from `seed` and returns its return and length.
+    pub fn test_episode(&mut self, agent: &Agent, seed: u64) -> Result<(f64, usize), RolloutError> {
+        self.reset(u64::MAX, seed)?;
+        loop {
+            let record = self.step(Acting::Deterministic(agent))?;
+            if record.terminated || record.truncated {
+                return Ok((self.episode_return, self.episode_len));
+            }
+        }
+    }
+}

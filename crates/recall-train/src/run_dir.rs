@@ -1,0 +1,55 @@
+//! A run's directory: `config.toml` (the resolved config, loadable as it is),
+//! `config.json` (Spinning Up's, with `exp_name`), `progress.txt` (tab-separated, one
+//! row per epoch), `metrics.jsonl` (one JSON object per epoch and per episode) and
+//! `checkpoints/`.
+
+use std::fs::{File, OpenOptions};
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use recall_config::RunConfig;
+use serde_json::json;
+
+use crate::stats::{COLUMNS, EpochRecord};
+
+pub struct RunDir {
+    path: PathBuf,
+    progress: BufWriter<File>,
+    metrics: BufWriter<File>,
+}
+
+impl RunDir {
+    /// Creates (or reuses, emptying its logs) the directory and writes the config files.
+    pub fn create(path: &Path, config: &RunConfig) -> std::io::Result<Self> {
+        std::fs::create_dir_all(path.join("checkpoints"))?;
+        std::fs::write(path.join("config.toml"), config.to_toml())?;
+        let mut spinning_up = serde_json::to_value(config).map_err(std::io::Error::other)?;
+        spinning_up["exp_name"] = json!(config.exp_name);
+        std::fs::write(path.join("config.json"), serde_json::to_string_pretty(&spinning_up)?)?;
+        let mut progress = BufWriter::new(File::create(path.join("progress.txt"))?);
+        writeln!(progress, "{}", COLUMNS.join("\t"))?;
+        progress.flush()?;
+        let metrics = BufWriter::new(OpenOptions::new().create(true).write(true).truncate(true).open(path.join("metrics.jsonl"))?);
+        Ok(Self { path: path.to_path_buf(), progress, metrics })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    pub fn checkpoint_path(&self) -> PathBuf {
+        self.path.join("checkpoints").join("latest.safetensors")
+    }
+
+    pub fn epoch(&mut self, record: &EpochRecord) -> std::io::Result<()> {
+        let cells: Vec<String> = record.row().iter().map(|v| format!("{v:.6}")).collect();
+        writeln!(self.progress, "{}", cells.join("\t"))?;
+        self.progress.flush()?;
+        writeln!(self.metrics, "{}", json!({ "kind": "epoch", "record": record }))?;
+        self.metrics.flush()
+    }
+
+    pub fn episode(&mut self, total_steps: usize, ret: f64, len: usize) -> std::io::Result<()> {
+        writeln!(self.metrics, "{}", json!({ "kind": "episode", "step": total_steps, "return": ret, "length": len }))
+    }
+}

@@ -1,0 +1,119 @@
+//! `recall env list` and `recall env rollout`: look at tasks, and check one against
+//! another simulator step by step.
+
+use std::io::{BufRead, Write};
+use std::path::Path;
+
+use anyhow::{Context, bail};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use recall_env::{TaskId, TaskSpec, build, known_tasks};
+use serde_json::json;
+
+pub fn list(as_json: bool) -> anyhow::Result<()> {
+    let mut out = std::io::stdout().lock();
+    if !as_json {
+        writeln!(out, "{:<26} {:>4} {:>4}  {:<22} {:<12} {:>9}  about", "task", "obs", "act", "action bounds", "velocities", "max steps")?;
+    }
+    for entry in known_tasks() {
+        let env = build(&entry.name.parse()?);
+        let spec = env.spec();
+        if as_json {
+            writeln!(out, "{}", spec_json(spec))?;
+        } else {
+            let bounds = format!("[{}, {}]", fmt_list(&spec.action_bounds.low), fmt_list(&spec.action_bounds.high));
+            let velocities = format!("{:?}", spec.velocity_entries);
+            writeln!(
+                out,
+                "{:<26} {:>4} {:>4}  {:<22} {:<12} {:>9}  {}",
+                spec.name, spec.obs_dim, spec.act_dim, bounds, velocities, spec.max_episode_steps, entry.summary
+            )?;
+        }
+    }
+    Ok(())
+}
+
+fn fmt_list(values: &[f32]) -> String {
+    let items: Vec<String> = values.iter().map(|v| v.to_string()).collect();
+    format!("[{}]", items.join(", "))
+}
+
+fn spec_json(spec: &TaskSpec) -> serde_json::Value {
+    json!({
+        "name": spec.name,
+        "obs_dim": spec.obs_dim,
+        "act_dim": spec.act_dim,
+        "action_low": spec.action_bounds.low,
+        "action_high": spec.action_bounds.high,
+        "velocity_entries": spec.velocity_entries,
+        "max_episode_steps": spec.max_episode_steps,
+    })
+}
+
+/// Where the actions of a rollout come from.
+enum ActionSource {
+    Random(ChaCha8Rng),
+    File { lines: std::io::Lines<std::io::BufReader<std::fs::File>>, path: String, line: usize },
+}
+
+impl ActionSource {
+    /// The next action, or `None` when the file has no more lines.
+    fn next(&mut self, spec: &TaskSpec) -> anyhow::Result<Option<Vec<f32>>> {
+        match self {
+            Self::Random(rng) => {
+                let bounds = &spec.action_bounds;
+                Ok(Some((0..spec.act_dim).map(|i| rng.random_range(bounds.low[i]..=bounds.high[i])).collect()))
+            }
+            Self::File { lines, path, line } => loop {
+                let Some(text) = lines.next() else { return Ok(None) };
+                *line += 1;
+                let text = text.with_context(|| format!("reading {path}"))?;
+                if text.trim().is_empty() {
+                    continue;
+                }
+                let action: Vec<f32> = serde_json::from_str(&text)
+                    .with_context(|| format!("{path}:{line}: an action must be a JSON array of numbers"))?;
+                if action.len() != spec.act_dim {
+                    bail!("{path}:{line}: the action has {} entries, {} takes {}", action.len(), spec.name, spec.act_dim);
+                }
+                return Ok(Some(action));
+            },
+        }
+    }
+}
+
+pub fn rollout(task: &str, seed: u64, actions: Option<&Path>, max_steps: Option<usize>) -> anyhow::Result<()> {
+    let id: TaskId = task.parse()?;
+    let mut env = build(&id);
+    let spec = env.spec().clone();
+    let mut source = match actions {
+        Some(path) => {
+            let file = std::fs::File::open(path).with_context(|| format!("cannot open actions file {}", path.display()))?;
+            ActionSource::File { lines: std::io::BufReader::new(file).lines(), path: path.display().to_string(), line: 0 }
+        }
+        // The action stream is separate from the task's own seed so both stay reproducible.
+        None => ActionSource::Random(ChaCha8Rng::seed_from_u64(seed ^ 0xAC71_0000)),
+    };
+    let mut out = std::io::stdout().lock();
+    let mut obs = vec![0.0f32; spec.obs_dim];
+    env.reset(seed, &mut obs)?;
+    writeln!(out, "{}", json!({ "step": 0, "observation": obs }))?;
+    let limit = max_steps.unwrap_or(usize::MAX);
+    for step in 1..=limit {
+        let Some(action) = source.next(&spec)? else { break };
+        let outcome = env.step(&action, &mut obs).with_context(|| format!("step {step}"))?;
+        let line = json!({
+            "step": step,
+            "action": action,
+            "observation": obs,
+            "reward": outcome.reward,
+            "terminated": outcome.terminated,
+            "truncated": outcome.truncated,
+        });
+        writeln!(out, "{line}")?;
+        if outcome.done() {
+            break;
+        }
+    }
+    Ok(())
+}

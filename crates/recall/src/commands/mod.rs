@@ -1,0 +1,4 @@
+//! One file per subcommand.
+
+pub mod env;
+pub mod train;

@@ -1,0 +1,118 @@
+//! `recall train [CONFIG] [--set key=value ...]`: one run with the paper's sequential
+//! schedule, a progress bar, and a run directory under `runs/`. With no config it runs
+//! the built-in default (`configs/default.toml`): LSTM-TD3(5) on Pendulum/POMDP-FLK(0.2).
+
+use std::time::Duration;
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use recall_config::RunConfig;
+use recall_train::{EpochRecord, Observer, Progress, RunDir, Trainer};
+
+use crate::cli::TrainArgs;
+
+/// The README's default run, compiled in so `recall train` works from anywhere.
+const DEFAULT_CONFIG: &str = include_str!("../../../../configs/default.toml");
+
+pub fn run(args: TrainArgs) -> anyhow::Result<()> {
+    let config = match &args.config {
+        Some(path) => RunConfig::load(Some(path), &args.overrides)?,
+        None => RunConfig::from_toml("configs/default.toml (built in)", DEFAULT_CONFIG, &args.overrides)?,
+    };
+    let name = args.run_name.clone().unwrap_or_else(|| default_run_name(&config));
+    let path = args.runs_dir.join(&name);
+    let run_dir = RunDir::create(&path, &config).with_context(|| format!("creating run directory {}", path.display()))?;
+    eprintln!(
+        "training {} on {} (seed {}) for {} steps; run directory {}",
+        config.exp_name,
+        config.task,
+        config.seed,
+        config.train.total_steps,
+        path.display()
+    );
+    let mut trainer = Trainer::new(config.clone(), Some(run_dir))?;
+    let records = if args.quiet {
+        trainer.run(&mut QuietLog)?
+    } else {
+        trainer.run(&mut ProgressDisplay::new(config.train.total_steps))?
+    };
+    let best = records.iter().filter_map(EpochRecord::average_test_return).fold(f64::NEG_INFINITY, f64::max);
+    let last = records.last().and_then(EpochRecord::average_test_return).unwrap_or(f64::NAN);
+    println!("done: last average test return {last:.1}, best {best:.1}; see {}/progress.txt", path.display());
+    Ok(())
+}
+
+/// `<exp_name>_<task>_s<seed>`, with the task name made safe for a path.
+fn default_run_name(config: &RunConfig) -> String {
+    let task: String = config
+        .task
+        .to_string()
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '.' { c } else { '_' })
+        .collect();
+    format!("{}_{}_s{}", config.exp_name, task.trim_end_matches('_'), config.seed)
+}
+
+fn epoch_line(record: &EpochRecord) -> String {
+    let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.1}"));
+    format!(
+        "epoch {:>3}  steps {:>8}  test return {:>8}  train return {:>8}  LossQ {:>8}  LossPi {:>8}  updates {}",
+        record.epoch,
+        record.total_env_interacts,
+        f(record.average_test_return()),
+        f(record.ep_ret.map(|s| s.mean)),
+        record.loss_q.map_or("-".into(), |v| format!("{v:.3}")),
+        record.loss_pi.map_or("-".into(), |v| format!("{v:.3}")),
+        record.updates,
+    )
+}
+
+struct QuietLog;
+
+impl Observer for QuietLog {
+    fn epoch(&mut self, record: &EpochRecord) {
+        eprintln!("{}", epoch_line(record));
+    }
+}
+
+struct ProgressDisplay {
+    bar: ProgressBar,
+}
+
+impl ProgressDisplay {
+    fn new(total: usize) -> Self {
+        let bar = ProgressBar::new(total as u64);
+        bar.set_style(
+            ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {human_pos}/{human_len} steps  {msg}  eta {eta}")
+                .expect("a valid template")
+                .progress_chars("=> "),
+        );
+        bar.enable_steady_tick(Duration::from_millis(500));
+        Self { bar }
+    }
+}
+
+impl Observer for ProgressDisplay {
+    fn progress(&mut self, p: &Progress) {
+        let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.0}"));
+        self.bar.set_position(p.steps as u64);
+        self.bar.set_message(format!(
+            "ep {}  return {}  test {}  {:.0} steps/s  {:.1} updates/s",
+            p.episodes,
+            f(p.last_return),
+            f(p.last_test_return),
+            p.steps_per_sec,
+            p.updates_per_sec
+        ));
+    }
+
+    fn epoch(&mut self, record: &EpochRecord) {
+        self.bar.println(epoch_line(record));
+    }
+}
+
+impl Drop for ProgressDisplay {
+    fn drop(&mut self) {
+        self.bar.finish();
+    }
+}
