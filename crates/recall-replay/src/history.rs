@@ -195,8 +195,14 @@ mod tests {
             store.insert(9, &other).unwrap();
             for t in 0..STEPS {
                 let ((o, a), (o2, _)) = (pair(t), pair(t + 1));
-                let transition =
-                    Transition { obs: &o, act: &a, reward: 0.0, next_obs: &o2, terminated: t + 1 == STEPS, truncated: false };
+                let transition = Transition {
+                    obs: &o,
+                    act: &a,
+                    reward: 0.0,
+                    next_obs: &o2,
+                    terminated: t + 1 == STEPS,
+                    truncated: false,
+                };
                 store.insert(1, &transition).unwrap();
             }
 

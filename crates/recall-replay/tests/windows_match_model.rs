@@ -1,7 +1,9 @@
 //! Every stored slot's batch row, compared with a window recomputed from a plain list of the
 //! episodes that were inserted: random episode lengths (1 included), random interleavings of
-//! several producers, rings smaller than the data (wrapping several times), `l` in `0..=6`,
-//! and episodes that end terminated, truncated, by a lost producer, or not at all.
+//! several producers inserting chunks of steps, rings smaller than the data (wrapping several
+//! times), `l` in `0..=6`, and episodes that end terminated, truncated, by a lost producer, or
+//! not at all. Chunks of several steps put windows in consecutive slots (the store's block-copy
+//! path); chunks of one step scatter them (its step-by-step path).
 
 use proptest::prelude::*;
 use recall_replay::{Batch, EpisodeEnd, EpisodeStore, Transition};
@@ -25,19 +27,21 @@ struct Scenario {
     l: usize,
     /// Length and ending of each episode.
     episodes: Vec<(u32, Ending)>,
-    /// Which producer inserts next: an index into the episodes not yet fully inserted.
-    picks: Vec<usize>,
+    /// Which producer inserts next (an index into the episodes not yet fully inserted) and
+    /// how many of its steps it sends at once.
+    chunks: Vec<(usize, u32)>,
 }
 
 fn scenario() -> impl Strategy<Value = Scenario> {
-    let ending = prop_oneof![
-        Just(Ending::Terminated),
-        Just(Ending::Truncated),
-        Just(Ending::Open),
-        Just(Ending::ProducerLost)
-    ];
-    (1..=48usize, 0..=6usize, prop::collection::vec((1..=15u32, ending), 1..=6), prop::collection::vec(0..6usize, 90))
-        .prop_map(|(capacity, l, episodes, picks)| Scenario { capacity, l, episodes, picks })
+    let ending =
+        prop_oneof![Just(Ending::Terminated), Just(Ending::Truncated), Just(Ending::Open), Just(Ending::ProducerLost)];
+    (
+        1..=48usize,
+        0..=6usize,
+        prop::collection::vec((1..=15u32, ending), 1..=6),
+        prop::collection::vec((0..6usize, 1..=8u32), 90),
+    )
+        .prop_map(|(capacity, l, episodes, chunks)| Scenario { capacity, l, episodes, chunks })
 }
 
 /// The producer's key for episode `e`: distinct per episode, unrelated to insertion order.
@@ -69,24 +73,25 @@ fn run(s: &Scenario) -> (EpisodeStore, Vec<(usize, u32)>) {
     let mut store = EpisodeStore::new(s.capacity, O, A).unwrap();
     let mut next = vec![0u32; s.episodes.len()];
     let mut log = Vec::new();
-    for &pick in &s.picks {
+    for &(pick, chunk) in &s.chunks {
         let running: Vec<usize> = (0..s.episodes.len()).filter(|&e| next[e] < s.episodes[e].0).collect();
         let Some(&e) = running.get(pick % running.len().max(1)) else { break };
         let (len, ending) = s.episodes[e];
-        let t = next[e];
-        let last = t + 1 == len;
-        let (o, a, o2) = (obs(e, t), act(e, t), obs(e, t + 1));
-        let transition = Transition {
-            obs: &o,
-            act: &a,
-            reward: -(t as f32),
-            next_obs: &o2,
-            terminated: last && ending == Ending::Terminated,
-            truncated: last && ending == Ending::Truncated,
-        };
-        store.insert(key(e), &transition).unwrap();
-        log.push((e, t));
-        next[e] += 1;
+        for t in next[e]..len.min(next[e] + chunk) {
+            let last = t + 1 == len;
+            let (o, a, o2) = (obs(e, t), act(e, t), obs(e, t + 1));
+            let transition = Transition {
+                obs: &o,
+                act: &a,
+                reward: -(t as f32),
+                next_obs: &o2,
+                terminated: last && ending == Ending::Terminated,
+                truncated: last && ending == Ending::Truncated,
+            };
+            store.insert(key(e), &transition).unwrap();
+            log.push((e, t));
+            next[e] = t + 1;
+        }
     }
     (store, log)
 }

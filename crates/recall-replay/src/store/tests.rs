@@ -23,8 +23,7 @@ fn act(e: u64, t: u32) -> [f32; A] {
 /// Inserts step `t` of key `e` with the given ending.
 fn put(store: &mut EpisodeStore, e: u64, t: u32, terminated: bool, truncated: bool) {
     let (o, a, o2) = (obs(e, t), act(e, t), obs(e, t + 1));
-    let transition =
-        Transition { obs: &o, act: &a, reward: t as f32, next_obs: &o2, terminated, truncated };
+    let transition = Transition { obs: &o, act: &a, reward: t as f32, next_obs: &o2, terminated, truncated };
     store.insert(e, &transition).unwrap();
 }
 
@@ -212,11 +211,10 @@ fn rejected_inputs_store_nothing() {
             Transition { next_obs: &[0.0, f32::INFINITY], ..good },
             StoreError::NonFinite { field: "next_obs", index: 1, value: f32::INFINITY },
         ),
-        (Transition { act: &[f32::NEG_INFINITY], ..good }, StoreError::NonFinite {
-            field: "act",
-            index: 0,
-            value: f32::NEG_INFINITY,
-        }),
+        (
+            Transition { act: &[f32::NEG_INFINITY], ..good },
+            StoreError::NonFinite { field: "act", index: 0, value: f32::NEG_INFINITY },
+        ),
     ];
     for (bad, expected) in cases {
         assert_eq!(store.insert(1, &bad), Err(expected));
