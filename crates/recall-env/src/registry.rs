@@ -12,7 +12,10 @@ use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use crate::env::Env;
 use crate::sensor::{Sensed, SensorError, SensorModel};
-use crate::tasks::{Pendulum, pendulum};
+use crate::tasks::{
+    InvertedDoublePendulum, InvertedPendulum, Pendulum, half_cheetah, hopper, inverted_double_pendulum,
+    inverted_pendulum, locomotion, pendulum, walker2d,
+};
 
 /// One entry of the registry.
 pub struct TaskEntry {
@@ -23,12 +26,44 @@ pub struct TaskEntry {
     build: fn(usize) -> Box<dyn Env>,
 }
 
-const TASKS: &[TaskEntry] = &[TaskEntry {
-    name: "Pendulum",
-    summary: "Gymnasium Pendulum-v1 swing-up: obs [cos θ, sin θ, θ̇], torque in [-2, 2]",
-    default_max_steps: pendulum::MAX_EPISODE_STEPS,
-    build: |max_steps| Box::new(Pendulum::new(max_steps)),
-}];
+const TASKS: &[TaskEntry] = &[
+    TaskEntry {
+        name: "Pendulum",
+        summary: "Gymnasium Pendulum-v1 swing-up: obs [cos θ, sin θ, θ̇], torque in [-2, 2]",
+        default_max_steps: pendulum::MAX_EPISODE_STEPS,
+        build: |max_steps| Box::new(Pendulum::new(max_steps)),
+    },
+    TaskEntry {
+        name: "InvertedPendulum",
+        summary: "PyBullet InvertedPendulumBulletEnv on rapier3d: obs [x, ẋ, cos θ, sin θ, θ̇], push in [-1, 1]",
+        default_max_steps: inverted_pendulum::MAX_EPISODE_STEPS,
+        build: |max_steps| Box::new(InvertedPendulum::new(max_steps)),
+    },
+    TaskEntry {
+        name: "InvertedDoublePendulum",
+        summary: "PyBullet InvertedDoublePendulumBulletEnv on rapier3d: obs 9 (cart, tip x, two hinges), push in [-1, 1]",
+        default_max_steps: inverted_double_pendulum::MAX_EPISODE_STEPS,
+        build: |max_steps| Box::new(InvertedDoublePendulum::new(max_steps)),
+    },
+    TaskEntry {
+        name: "Hopper",
+        summary: "PyBullet HopperBulletEnv on rapier3d: planar one-legged hopper, obs 15, torques on 3 joints",
+        default_max_steps: locomotion::MAX_EPISODE_STEPS,
+        build: |max_steps| Box::new(hopper::hopper(max_steps)),
+    },
+    TaskEntry {
+        name: "HalfCheetah",
+        summary: "PyBullet HalfCheetahBulletEnv on rapier3d: planar runner, obs 26, torques on 6 joints",
+        default_max_steps: locomotion::MAX_EPISODE_STEPS,
+        build: |max_steps| Box::new(half_cheetah::half_cheetah(max_steps)),
+    },
+    TaskEntry {
+        name: "Walker2D",
+        summary: "PyBullet Walker2DBulletEnv on rapier3d: planar biped, obs 22, torques on 6 joints",
+        default_max_steps: locomotion::MAX_EPISODE_STEPS,
+        build: |max_steps| Box::new(walker2d::walker2d(max_steps)),
+    },
+];
 
 /// Every task the registry can build.
 pub fn known_tasks() -> &'static [TaskEntry] {

@@ -171,7 +171,14 @@ impl Sensed {
             }
         }
         spec.name = format!("{}/{}", task.name, model);
-        Self { inner, stages: model.stages, spec, kept_by_rv, raw: vec![0.0; task.obs_dim], rng: ChaCha8Rng::seed_from_u64(0) }
+        Self {
+            inner,
+            stages: model.stages,
+            spec,
+            kept_by_rv,
+            raw: vec![0.0; task.obs_dim],
+            rng: ChaCha8Rng::seed_from_u64(0),
+        }
     }
 
     /// Runs the stages over `self.raw` and writes the result into `obs`.

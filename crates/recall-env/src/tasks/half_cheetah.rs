@@ -1,0 +1,179 @@
+//! HalfCheetah, after PyBullet's `HalfCheetahBulletEnv-v0`: a planar two-legged runner
+//! free in the x-z plane, torso at 0.7 m, back and front thigh, shin and foot on hinges
+//! about +y. Geometry, joint ranges and the 14 kg total mass follow the MuJoCo
+//! `half_cheetah.xml` (capsules of radius 0.046). Torque = 0.9 × coefficient × a with
+//! PyBullet's coefficients 120, 90, 60, 140, 60, 30 (bthigh, bshin, bfoot, fthigh, fshin,
+//! ffoot); the XML's joint springs and damping are not simulated, as in PyBullet.
+//! Ground contact is observed for ffoot, fshin, fthigh, bfoot, bshin, bthigh (PyBullet's
+//! `foot_list`); the episode terminates when the pitch leaves ±1 rad or a thigh or shin
+//! touches the ground. Observation 26 = 8 + 6 × 2 + 6; see [`super::locomotion`].
+
+use std::f32::consts::PI;
+
+use super::locomotion::{CONTROL_DT, Posture, SUB_STEPS, Walker, WalkerBody, WalkerDescription};
+use super::physics::{BodyPart, JointKind, Robot, capsule};
+
+/// Solver iterations per physics step: with fewer, full torque pushes the light feet
+/// past their limits by more than 5% of the range.
+pub const SOLVER_ITERATIONS: usize = 4;
+pub const TOTAL_MASS: f32 = 14.0;
+const RADIUS: f32 = 0.046;
+const AXIS: [f32; 3] = [0.0, 1.0, 0.0];
+
+pub const DESCRIPTION: WalkerDescription = WalkerDescription {
+    name: "HalfCheetah",
+    build,
+    power: 0.9,
+    power_coefs: &[120.0, 90.0, 60.0, 140.0, 60.0, 30.0],
+    // Contacts in foot_list order: ffoot, fshin, fthigh, bfoot, bshin, bthigh.
+    alive: |p: &Posture| p.pitch.abs() < 1.0 && [1, 2, 4, 5].iter().all(|&i| p.contacts[i] == 0.0),
+};
+
+/// A limb segment: body origin (world, at its joint), geom centre relative to it, the
+/// geom's tilt about y (MuJoCo `axisangle="0 1 0 tilt"`), half-length, joint range.
+struct Segment {
+    origin: [f32; 3],
+    centre: [f32; 3],
+    tilt: f32,
+    half_length: f32,
+    range: [f32; 2],
+}
+
+/// In joint (action) order: bthigh, bshin, bfoot, fthigh, fshin, ffoot.
+const SEGMENTS: [Segment; 6] = [
+    Segment {
+        origin: [-0.5, 0.0, 0.7],
+        centre: [0.1, 0.0, -0.13],
+        tilt: -3.8,
+        half_length: 0.145,
+        range: [-0.52, 1.05],
+    },
+    Segment {
+        origin: [-0.34, 0.0, 0.45],
+        centre: [-0.14, 0.0, -0.07],
+        tilt: -2.03,
+        half_length: 0.15,
+        range: [-0.785, 0.785],
+    },
+    Segment {
+        origin: [-0.62, 0.0, 0.31],
+        centre: [0.03, 0.0, -0.097],
+        tilt: -0.27,
+        half_length: 0.094,
+        range: [-0.4, 0.785],
+    },
+    Segment {
+        origin: [0.5, 0.0, 0.7],
+        centre: [-0.07, 0.0, -0.12],
+        tilt: 0.52,
+        half_length: 0.133,
+        range: [-1.0, 0.7],
+    },
+    Segment {
+        origin: [0.36, 0.0, 0.46],
+        centre: [0.065, 0.0, -0.09],
+        tilt: -0.6,
+        half_length: 0.106,
+        range: [-1.2, 0.87],
+    },
+    Segment {
+        origin: [0.49, 0.0, 0.28],
+        centre: [0.045, 0.0, -0.07],
+        tilt: -0.6,
+        half_length: 0.07,
+        range: [-0.5, 0.5],
+    },
+];
+const TORSO: [f32; 3] = [0.0, 0.0, 0.7];
+const HEAD: Segment =
+    Segment { origin: TORSO, centre: [0.6, 0.0, 0.1], tilt: 0.87, half_length: 0.15, range: [0.0, 0.0] };
+
+fn geom(segment: &Segment) -> rapier3d::prelude::ColliderBuilder {
+    let [x, y, z] = segment.centre;
+    let (dx, dz) = (segment.half_length * segment.tilt.sin(), segment.half_length * segment.tilt.cos());
+    capsule([x - dx, y, z - dz], [x + dx, y, z + dz], RADIUS)
+}
+
+fn capsule_volume(half_length: f32) -> f32 {
+    PI * RADIUS * RADIUS * 2.0 * half_length + 4.0 / 3.0 * PI * RADIUS.powi(3)
+}
+
+/// The physics world of the cheetah, as built (feet a few centimetres above the ground).
+pub fn build() -> WalkerBody {
+    let volume = capsule_volume(0.5)
+        + capsule_volume(HEAD.half_length)
+        + SEGMENTS.iter().map(|s| capsule_volume(s.half_length)).sum::<f32>();
+    let density = TOTAL_MASS / volume;
+    let mut robot = Robot::new(CONTROL_DT, SUB_STEPS, SOLVER_ITERATIONS);
+    robot.add_ground();
+    let torso = robot.add_body(TORSO, density, &[capsule([-0.5, 0.0, 0.0], [0.5, 0.0, 0.0], RADIUS), geom(&HEAD)]);
+    robot.add_planar_root(torso.body);
+    let mut parts: Vec<BodyPart> = Vec::with_capacity(6);
+    for (i, segment) in SEGMENTS.iter().enumerate() {
+        let part = robot.add_body(segment.origin, density, &[geom(segment)]);
+        // Each leg is a chain hanging from the torso: thighs at 0 and 3.
+        let parent = if i % 3 == 0 { torso.body } else { parts[i - 1].body };
+        robot.add_joint(JointKind::Hinge, parent, part.body, segment.origin, AXIS, Some(segment.range));
+        parts.push(part);
+    }
+    robot.remove_joint_damping();
+    let feet = [5, 4, 3, 2, 1, 0].map(|i| parts[i].collider).to_vec();
+    let mut bodies = vec![torso.body];
+    bodies.extend(parts.iter().map(|p| p.body));
+    WalkerBody { robot, torso: torso.body, parts: bodies, feet }
+}
+
+/// The HalfCheetah task with its time limit.
+pub fn half_cheetah(max_episode_steps: usize) -> Walker {
+    Walker::new(&DESCRIPTION, max_episode_steps)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::locomotion::checks;
+    use super::*;
+
+    #[test]
+    fn sizes_bounds_and_velocity_entries_match_pybullet() {
+        checks::sizes(&DESCRIPTION, 26, 6);
+    }
+
+    #[test]
+    fn the_total_mass_is_fourteen_kilograms() {
+        let body = build();
+        let mass: f32 = body.parts.iter().map(|&p| body.robot.body(p).mass()).sum();
+        assert!((mass - TOTAL_MASS).abs() < 1e-3, "mass {mass}");
+    }
+
+    #[test]
+    fn the_same_seed_and_actions_give_bitwise_identical_trajectories() {
+        checks::determinism(&DESCRIPTION);
+    }
+
+    #[test]
+    fn with_zero_torque_the_cheetah_settles_or_the_episode_ends_by_the_rule() {
+        // Limp, the cheetah drops onto its feet and knees: either a thigh or shin touches
+        // the ground (termination) or it comes to rest within the time limit.
+        let mut env = half_cheetah(400);
+        let (_, _, steps) = checks::rollout(&mut env, 0, |_| vec![0.0; 6]);
+        assert!(steps <= 400);
+    }
+
+    #[test]
+    fn joint_limits_hold_under_full_torque() {
+        checks::limits_hold(&DESCRIPTION, 0.1, |t| vec![if (t / 10) % 2 == 0 { 1.0 } else { -1.0 }; 6]);
+    }
+
+    #[test]
+    fn moving_forward_earns_progress_and_moving_backward_loses_it() {
+        checks::forward_beats_backward(&DESCRIPTION);
+    }
+
+    #[test]
+    fn random_actions_earn_a_return_in_the_documented_range() {
+        // PyBullet's random HalfCheetah ends early on knee contacts with returns near 0;
+        // documented range for the mean over 5 episodes: [-200, 100].
+        let (ret, length) = checks::random_return(&DESCRIPTION, 5);
+        assert!((-200.0..100.0).contains(&ret), "average random return {ret} over episodes of {length} steps");
+    }
+}

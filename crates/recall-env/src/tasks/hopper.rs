@@ -1,0 +1,107 @@
+//! Hopper, after PyBullet's `HopperBulletEnv-v0`: a planar one-legged robot (torso,
+//! thigh, leg, foot) free in the x-z plane, with PyBullet's `hopper.xml` geometry
+//! (capsules, density 1000, positions in world coordinates as the file's
+//! `coordinate="global"`), joint axes `(0, −1, 0)` and limits thigh and leg −150°..0°,
+//! foot ±45°. Torque = 0.75 × 100 × a on each joint. Alive (and not terminated) while
+//! the torso is above 0.8 m and its pitch within ±1 rad. Observation 15 = 8 + 3 × 2 + 1
+//! (the foot's ground contact); see [`super::locomotion`].
+
+use super::locomotion::{CONTROL_DT, Posture, SUB_STEPS, Walker, WalkerBody, WalkerDescription};
+use super::physics::{JointKind, Robot, capsule};
+
+/// Solver iterations per physics step: one keeps the three limits within 5% of their
+/// ranges under full torque (tested) and the step fast.
+pub const SOLVER_ITERATIONS: usize = 1;
+const THIGH_LIMITS: [f32; 2] = [-150f32.to_radians(), 0.0];
+const FOOT_LIMITS: [f32; 2] = [-45f32.to_radians(), 45f32.to_radians()];
+const AXIS: [f32; 3] = [0.0, -1.0, 0.0];
+
+pub const DESCRIPTION: WalkerDescription = WalkerDescription {
+    name: "Hopper",
+    build,
+    power: 0.75,
+    power_coefs: &[100.0, 100.0, 100.0],
+    alive: |p: &Posture| p.z > 0.8 && p.pitch.abs() < 1.0,
+};
+
+/// The physics world of the hopper, standing as built (foot 4 cm above the ground).
+pub fn build() -> WalkerBody {
+    let mut robot = Robot::new(CONTROL_DT, SUB_STEPS, SOLVER_ITERATIONS);
+    robot.add_ground();
+    let torso = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0, 0.0, 1.45], [0.0, 0.0, 1.05], 0.05)]);
+    let thigh = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0, 0.0, 1.05], [0.0, 0.0, 0.6], 0.05)]);
+    let leg = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0, 0.0, 0.6], [0.0, 0.0, 0.1], 0.04)]);
+    let foot = robot.add_body([0.0; 3], 1000.0, &[capsule([-0.13, 0.0, 0.1], [0.26, 0.0, 0.1], 0.06)]);
+    robot.add_planar_root(torso.body);
+    robot.add_joint(JointKind::Hinge, torso.body, thigh.body, [0.0, 0.0, 1.05], AXIS, Some(THIGH_LIMITS));
+    robot.add_joint(JointKind::Hinge, thigh.body, leg.body, [0.0, 0.0, 0.6], AXIS, Some(THIGH_LIMITS));
+    robot.add_joint(JointKind::Hinge, leg.body, foot.body, [0.0, 0.0, 0.1], AXIS, Some(FOOT_LIMITS));
+    robot.remove_joint_damping();
+    WalkerBody {
+        robot,
+        torso: torso.body,
+        parts: vec![torso.body, thigh.body, leg.body, foot.body],
+        feet: vec![foot.collider],
+    }
+}
+
+/// The Hopper task with its time limit.
+pub fn hopper(max_episode_steps: usize) -> Walker {
+    Walker::new(&DESCRIPTION, max_episode_steps)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::locomotion::checks;
+    use super::*;
+    use crate::env::Env;
+
+    #[test]
+    fn sizes_bounds_and_velocity_entries_match_pybullet() {
+        checks::sizes(&DESCRIPTION, 15, 3);
+    }
+
+    #[test]
+    fn the_same_seed_and_actions_give_bitwise_identical_trajectories() {
+        checks::determinism(&DESCRIPTION);
+    }
+
+    #[test]
+    fn with_zero_torque_the_hopper_falls_and_the_episode_ends() {
+        let mut env = hopper(1000);
+        let (_, _, steps) = checks::rollout(&mut env, 0, |_| vec![0.0; 3]);
+        assert!(steps < 300, "a limp hopper must fall below 0.8 m or tip past 1 rad, took {steps} steps");
+    }
+
+    #[test]
+    fn the_foot_lands_and_the_contact_is_observed() {
+        let mut env = hopper(1000);
+        let mut obs = [0.0f32; 15];
+        env.reset(0, &mut obs).unwrap();
+        assert_eq!(obs[14], 0.0, "the foot starts 4 cm above the ground");
+        let mut touched = false;
+        for _ in 0..20 {
+            env.step(&[0.0; 3], &mut obs).unwrap();
+            touched |= obs[14] == 1.0;
+        }
+        assert!(touched, "the foot must touch the ground within 20 steps");
+    }
+
+    #[test]
+    fn joint_limits_hold_under_full_torque() {
+        checks::limits_hold(&DESCRIPTION, 0.05, |t| vec![if (t / 20) % 2 == 0 { 1.0 } else { -1.0 }; 3]);
+    }
+
+    #[test]
+    fn moving_forward_earns_progress_and_moving_backward_loses_it() {
+        checks::forward_beats_backward(&DESCRIPTION);
+    }
+
+    #[test]
+    fn random_actions_earn_a_return_in_the_documented_range() {
+        // Random torques topple the hopper within tens of steps, for a return of roughly
+        // 10..100 (PyBullet's random Hopper scores about 20). Documented range: [0, 150].
+        let (ret, length) = checks::random_return(&DESCRIPTION, 10);
+        assert!((0.0..150.0).contains(&ret), "average random return {ret} over episodes of {length} steps");
+    }
+}

@@ -1,0 +1,330 @@
+//! The observation, reward and termination PyBullet's walkers share (`WalkerBase` and
+//! `WalkerBaseBulletEnv` in `pybullet_envs`), over a robot built by a task file.
+//!
+//! Observation (clipped to ±5):
+//!
+//! | entries | meaning |
+//! | --- | --- |
+//! | 0 | torso height minus its height at reset |
+//! | 1, 2 | sin and cos of the heading to the target (1 km ahead on x), relative to the yaw |
+//! | 3, 4, 5 | 0.3 × torso velocity, rotated by −yaw (the velocity entries) |
+//! | 6, 7 | roll and pitch of the torso |
+//! | 8 .. 8 + 2n | per joint: position scaled to ±1 between its limits, 0.1 × joint speed |
+//! | then | 1.0 per watched part touching the ground, else 0.0 |
+//!
+//! Reward per step: alive bonus (+1, or −1 which also terminates), progress (the change
+//! of the potential `−distance to target / control dt`), electricity cost
+//! `−2 · mean|a · speed| − 0.1 · mean a²` (speed as observed), and `−0.1` per joint
+//! within 1% of a limit. Torque on joint `i` is `power × coefficient_i × a_i`, `a` clipped
+//! to ±1. Reset perturbs every joint uniformly by ±0.1 from its build pose, kept within
+//! the joint's limits.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rapier3d::prelude::{ColliderHandle, RigidBodyHandle};
+
+use super::physics::{Robot, roll_pitch_yaw};
+use crate::env::{ActionBounds, Env, EnvError, Step, TaskSpec, check_sizes};
+
+pub const MAX_EPISODE_STEPS: usize = 1000;
+/// PyBullet's stadium scene: `timestep=0.0165/4, frame_skip=4`.
+pub const CONTROL_DT: f32 = 0.0165;
+pub const SUB_STEPS: usize = 4;
+/// Where the walkers walk to, as PyBullet's `walk_target_x` ("kilometer away").
+pub const TARGET_X: f32 = 1e3;
+pub const ELECTRICITY_COST: f64 = -2.0;
+pub const STALL_TORQUE_COST: f64 = -0.1;
+pub const JOINTS_AT_LIMIT_COST: f64 = -0.1;
+/// Observation entries of the torso velocity.
+pub const VELOCITY_ENTRIES: [usize; 3] = [3, 4, 5];
+
+/// A walker's physics world and the bodies the observation reads.
+pub struct WalkerBody {
+    pub robot: Robot,
+    pub torso: RigidBodyHandle,
+    /// Every link; the mean of their x and y is the robot's position on the ground.
+    pub parts: Vec<RigidBodyHandle>,
+    /// The geoms whose ground contact is observed, in PyBullet's `foot_list` order.
+    pub feet: Vec<ColliderHandle>,
+}
+
+/// The state the alive rule looks at.
+pub struct Posture<'a> {
+    /// Torso height (m).
+    pub z: f32,
+    pub pitch: f32,
+    /// Ground contact (1.0 or 0.0) of each watched part.
+    pub contacts: &'a [f32],
+}
+
+/// What makes one walker differ from another.
+pub struct WalkerDescription {
+    pub name: &'static str,
+    pub build: fn() -> WalkerBody,
+    /// PyBullet's `power`, multiplied by each joint's `power_coef`.
+    pub power: f32,
+    pub power_coefs: &'static [f32],
+    /// PyBullet's `alive_bonus > 0`.
+    pub alive: fn(&Posture) -> bool,
+}
+
+/// A PyBullet-style walker task.
+pub struct Walker {
+    spec: TaskSpec,
+    description: &'static WalkerDescription,
+    /// The running episode; `None` before reset and after the episode ended.
+    body: Option<WalkerBody>,
+    /// Torso height at reset: entry 0 is measured from it.
+    initial_z: f32,
+    potential: f64,
+    elapsed: usize,
+    /// Torques of the current step, kept to avoid allocating per step.
+    efforts: Vec<f32>,
+    /// Unclipped scaled joint positions and speeds of the last observation.
+    positions: Vec<f32>,
+    speeds: Vec<f32>,
+    contacts: Vec<f32>,
+}
+
+/// Where the walker stands, for the potential and the heading.
+struct Placement {
+    x: f32,
+    y: f32,
+    z: f32,
+    rpy: [f32; 3],
+}
+
+impl Walker {
+    pub fn new(description: &'static WalkerDescription, max_episode_steps: usize) -> Self {
+        let joints = description.power_coefs.len();
+        let feet = (description.build)().feet.len();
+        let spec = TaskSpec {
+            name: description.name.into(),
+            obs_dim: 8 + 2 * joints + feet,
+            act_dim: joints,
+            action_bounds: ActionBounds::symmetric(joints, 1.0),
+            velocity_entries: VELOCITY_ENTRIES.to_vec(),
+            max_episode_steps,
+        };
+        Self {
+            spec,
+            description,
+            body: None,
+            initial_z: 0.0,
+            potential: 0.0,
+            elapsed: 0,
+            efforts: vec![0.0; joints],
+            positions: vec![0.0; joints],
+            speeds: vec![0.0; joints],
+            contacts: vec![0.0; feet],
+        }
+    }
+
+    fn place(body: &WalkerBody) -> Placement {
+        let (mut x, mut y) = (0.0, 0.0);
+        for &part in &body.parts {
+            let centre = body.robot.body(part).center_of_mass();
+            (x, y) = (x + centre.x, y + centre.y);
+        }
+        let n = body.parts.len() as f32;
+        let torso = body.robot.body(body.torso);
+        Placement { x: x / n, y: y / n, z: torso.center_of_mass().z, rpy: roll_pitch_yaw(torso.rotation()) }
+    }
+
+    /// PyBullet's `calc_potential`: minus the distance to the target per control step.
+    fn potential(at: &Placement) -> f64 {
+        -f64::from((TARGET_X - at.x).hypot(at.y)) / f64::from(CONTROL_DT)
+    }
+
+    /// Reads joints and contacts into the task's buffers and writes the observation.
+    fn observe(&mut self, obs: &mut [f32]) -> Placement {
+        let body = self.body.as_ref().expect("observed during an episode");
+        let at = Self::place(body);
+        let [roll, pitch, yaw] = at.rpy;
+        let heading = (-at.y).atan2(TARGET_X - at.x) - yaw;
+        let v = body.robot.body(body.torso).linvel();
+        let (c, s) = (yaw.cos(), yaw.sin());
+        let head = [at.z - self.initial_z, heading.sin(), heading.cos()];
+        obs[..3].copy_from_slice(&head);
+        obs[3..8].copy_from_slice(&[0.3 * (c * v.x + s * v.y), 0.3 * (c * v.y - s * v.x), 0.3 * v.z, roll, pitch]);
+        for (i, joint) in body.robot.joints.iter().enumerate() {
+            let (position, speed) = body.robot.joint_state(i);
+            let [low, high] = joint.limits.expect("walker joints are limited");
+            self.positions[i] = 2.0 * (position - 0.5 * (low + high)) / (high - low);
+            self.speeds[i] = 0.1 * speed;
+            obs[8 + 2 * i] = self.positions[i];
+            obs[9 + 2 * i] = self.speeds[i];
+        }
+        for (contact, &foot) in self.contacts.iter_mut().zip(&body.feet) {
+            *contact = if body.robot.touches_ground(foot) { 1.0 } else { 0.0 };
+        }
+        obs[8 + 2 * self.positions.len()..].copy_from_slice(&self.contacts);
+        for o in obs.iter_mut() {
+            *o = o.clamp(-5.0, 5.0);
+        }
+        at
+    }
+}
+
+impl Env for Walker {
+    fn spec(&self) -> &TaskSpec {
+        &self.spec
+    }
+
+    fn reset(&mut self, seed: u64, obs: &mut [f32]) -> Result<(), EnvError> {
+        check_sizes(&self.spec, None, obs)?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut body = (self.description.build)();
+        for i in 0..body.robot.joints.len() {
+            let (position, _) = body.robot.joint_state(i);
+            let [low, high] = body.robot.joints[i].limits.expect("walker joints are limited");
+            // PyBullet may start a joint past its limit; rapier's limit constraint would
+            // then kick it back at tens of rad/s, so the perturbed pose is kept inside.
+            let perturbed = position + rng.random_range(-0.1..0.1);
+            body.robot.reset_joint(i, perturbed.clamp(low, high));
+        }
+        self.initial_z = body.robot.body(body.torso).center_of_mass().z;
+        self.body = Some(body);
+        let at = self.observe(obs);
+        self.potential = Self::potential(&at);
+        self.elapsed = 0;
+        Ok(())
+    }
+
+    fn step(&mut self, action: &[f32], obs: &mut [f32]) -> Result<Step, EnvError> {
+        check_sizes(&self.spec, Some(action), obs)?;
+        let body = self.body.as_mut().ok_or_else(|| EnvError::NotRunning { task: self.spec.name.clone() })?;
+        let power = self.description.power;
+        for ((effort, &a), &coef) in self.efforts.iter_mut().zip(action).zip(self.description.power_coefs) {
+            *effort = power * coef * a.clamp(-1.0, 1.0);
+        }
+        let failed = body.robot.step(&self.efforts).err();
+        let at = if failed.is_none() { Some(self.observe(obs)) } else { None };
+        let at = match (at, failed) {
+            (Some(at), None) if obs.iter().all(|o| o.is_finite()) => at,
+            (_, failed) => {
+                self.body = None;
+                let what = failed.unwrap_or("observation");
+                return Err(EnvError::NonFiniteState { task: self.spec.name.clone(), what });
+            }
+        };
+        let alive = (self.description.alive)(&Posture { z: at.z, pitch: at.rpy[1], contacts: &self.contacts });
+        let potential = Self::potential(&at);
+        let progress = potential - self.potential;
+        self.potential = potential;
+        let n = action.len() as f64;
+        let (mut effort_cost, mut stall_cost) = (0.0, 0.0);
+        for (&a, &speed) in action.iter().zip(&self.speeds) {
+            let a = f64::from(a.clamp(-1.0, 1.0));
+            effort_cost += (a * f64::from(speed)).abs() / n;
+            stall_cost += a * a / n;
+        }
+        let at_limit = self.positions.iter().filter(|p| p.abs() > 0.99).count() as f64;
+        let reward = if alive { 1.0 } else { -1.0 }
+            + progress
+            + ELECTRICITY_COST * effort_cost
+            + STALL_TORQUE_COST * stall_cost
+            + JOINTS_AT_LIMIT_COST * at_limit;
+        self.elapsed += 1;
+        let terminated = !alive;
+        let truncated = !terminated && self.elapsed >= self.spec.max_episode_steps;
+        if terminated || truncated {
+            self.body = None;
+        }
+        Ok(Step { reward, terminated, truncated })
+    }
+}
+
+/// Checks every walker relies on, run by each task's tests.
+#[cfg(test)]
+pub mod checks {
+    use super::*;
+
+    pub fn rollout(env: &mut Walker, seed: u64, action: impl Fn(usize) -> Vec<f32>) -> (Vec<u32>, f64, usize) {
+        let mut obs = vec![0.0f32; env.spec().obs_dim];
+        env.reset(seed, &mut obs).unwrap();
+        let mut trace: Vec<u32> = obs.iter().map(|o| o.to_bits()).collect();
+        let mut ret = 0.0;
+        for t in 0..env.spec().max_episode_steps {
+            let step = env.step(&action(t), &mut obs).unwrap();
+            trace.extend(obs.iter().map(|o| o.to_bits()));
+            ret += step.reward;
+            if step.done() {
+                return (trace, ret, t + 1);
+            }
+        }
+        unreachable!("the time limit ends every episode")
+    }
+
+    pub fn sizes(description: &'static WalkerDescription, obs_dim: usize, act_dim: usize) {
+        let env = Walker::new(description, MAX_EPISODE_STEPS);
+        let spec = env.spec();
+        assert_eq!((spec.obs_dim, spec.act_dim, spec.max_episode_steps), (obs_dim, act_dim, 1000));
+        assert_eq!(spec.velocity_entries, vec![3, 4, 5]);
+        assert_eq!(spec.action_bounds, ActionBounds::symmetric(act_dim, 1.0));
+    }
+
+    pub fn determinism(description: &'static WalkerDescription) {
+        let act_dim = description.power_coefs.len();
+        let policy = |t: usize| (0..act_dim).map(|i| ((t * (i + 1)) as f32 * 0.37).sin()).collect();
+        let mut env = Walker::new(description, 200);
+        let first = rollout(&mut env, 11, policy);
+        let second = rollout(&mut Walker::new(description, 200), 11, policy);
+        assert_eq!(first, second, "same seed and actions must give bitwise-identical observations");
+        assert_eq!(rollout(&mut env, 11, policy), first, "resetting the same env again changes nothing");
+    }
+
+    /// Runs `steps` steps of `policy` and asserts the joints stayed within their limits
+    /// (with `slack` for the constraint solver) and the observation's invariants held.
+    pub fn limits_hold(description: &'static WalkerDescription, slack: f32, policy: impl Fn(usize) -> Vec<f32>) {
+        let mut env = Walker::new(description, MAX_EPISODE_STEPS);
+        let mut obs = vec![0.0f32; env.spec().obs_dim];
+        env.reset(3, &mut obs).unwrap();
+        for t in 0..300 {
+            let step = env.step(&policy(t), &mut obs).unwrap();
+            for (i, p) in env.positions.iter().enumerate() {
+                assert!(p.abs() <= 1.0 + slack, "joint {i} at {p} (scaled), beyond its limit at step {t}");
+            }
+            assert!(obs.iter().all(|o| o.abs() <= 5.0));
+            assert!((obs[1].powi(2) + obs[2].powi(2) - 1.0).abs() < 1e-3, "heading is a sin/cos pair");
+            if step.done() {
+                break;
+            }
+        }
+    }
+
+    /// The progress reward of one zero-torque step after shoving the robot along x at
+    /// `speed` m/s (negative: backwards).
+    pub fn progress_after_shove(description: &'static WalkerDescription, speed: f32) -> f64 {
+        let mut env = Walker::new(description, MAX_EPISODE_STEPS);
+        let mut obs = vec![0.0f32; env.spec().obs_dim];
+        env.reset(0, &mut obs).unwrap();
+        env.body.as_mut().expect("running").robot.shove(speed);
+        let start = env.potential;
+        env.step(&vec![0.0; description.power_coefs.len()], &mut obs).unwrap();
+        env.potential - start
+    }
+
+    /// Moving forward earns progress of about the speed per step (potential is distance
+    /// over the control step), moving backward loses it.
+    pub fn forward_beats_backward(description: &'static WalkerDescription) {
+        let (forward, backward) = (progress_after_shove(description, 1.0), progress_after_shove(description, -1.0));
+        assert!(forward > 0.5 && backward < -0.5, "progress forward {forward}, backward {backward}");
+    }
+
+    /// The average return of uniform random actions over `episodes` episodes.
+    pub fn random_return(description: &'static WalkerDescription, episodes: u64) -> (f64, f64) {
+        let act_dim = description.power_coefs.len();
+        let mut env = Walker::new(description, MAX_EPISODE_STEPS);
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let (mut total, mut length) = (0.0, 0.0);
+        for seed in 0..episodes {
+            let actions: Vec<Vec<f32>> =
+                (0..MAX_EPISODE_STEPS).map(|_| (0..act_dim).map(|_| rng.random_range(-1.0..1.0)).collect()).collect();
+            let (_, ret, steps) = rollout(&mut env, seed, |t| actions[t].clone());
+            total += ret;
+            length += steps as f64;
+        }
+        (total / episodes as f64, length / episodes as f64)
+    }
+}

@@ -1,0 +1,321 @@
+//! The rapier3d plumbing the simulated tasks share: a Z-up world with PyBullet's gravity,
+//! fixed sub-stepping, robots as reduced-coordinate multibodies, direct joint torques,
+//! joint state, and foot-ground contacts.
+//!
+//! Joints are multibody joints, as in PyBullet's Featherstone multibodies, so joint
+//! coordinates are exact and limits are constraints rather than springs. rapier has no
+//! joint-torque setter; [`Robot::step`] applies `+τ` about the joint axis to the child and
+//! `−τ` to the parent before every sub-step, which maps to exactly the generalised force
+//! `τ` on that joint and nothing on the others. Bodies never sleep, and the world is
+//! rebuilt on every reset, so an episode depends on its seed and actions alone.
+
+use rapier3d::prelude::nalgebra::Unit;
+use rapier3d::prelude::*;
+
+/// PyBullet's scenes use `gravity=9.8`, not MuJoCo's 9.81.
+pub const GRAVITY: f32 = 9.8;
+
+/// Collision group of robot geoms: they touch the ground only, as PyBullet's MJCF
+/// models with `conaffinity="0"` (or chains whose only possible contacts are parents).
+const ROBOT: Group = Group::GROUP_1;
+const GROUND: Group = Group::GROUP_2;
+
+/// PyBullet's stadium floor and the robot geoms both have lateral friction 0.8, and
+/// Bullet multiplies the two.
+const FRICTION: f32 = 0.8;
+
+/// What an actuator pushes: a hinge gets a torque, a slider a force.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum JointKind {
+    Hinge,
+    Slider,
+}
+
+/// An actuated (or observed) joint of a robot.
+#[derive(Debug, Clone, Copy)]
+pub struct Joint {
+    handle: MultibodyJointHandle,
+    parent: RigidBodyHandle,
+    child: RigidBodyHandle,
+    kind: JointKind,
+    /// The joint axis in the parent's frame, to turn a scalar effort into a world vector.
+    axis: Vector,
+    /// `[lower, upper]` in radians or metres; `None` for a joint that turns freely.
+    pub limits: Option<[f32; 2]>,
+}
+
+/// A simulated robot: the rapier world, the handles the task reads, and the stepping rule.
+pub struct Robot {
+    pub world: PhysicsWorld,
+    /// Control step = `sub_steps` physics steps of `world.integration_parameters.dt`.
+    sub_steps: usize,
+    ground: Option<ColliderHandle>,
+    /// The joints in PyBullet's order (the order of the MJCF file), which is the action order.
+    pub joints: Vec<Joint>,
+}
+
+/// A capsule between two points given in the owning body's frame.
+pub fn capsule(a: [f32; 3], b: [f32; 3], radius: f32) -> ColliderBuilder {
+    ColliderBuilder::capsule_from_endpoints(Vector::from(a), Vector::from(b), radius)
+}
+
+impl Robot {
+    /// An empty world stepping `sub_steps` times per control step of `control_dt` seconds.
+    pub fn new(control_dt: f32, sub_steps: usize, solver_iterations: usize) -> Self {
+        let mut world = PhysicsWorld { gravity: Vector::new(0.0, 0.0, -GRAVITY), ..PhysicsWorld::default() };
+        world.integration_parameters.dt = control_dt / sub_steps as f32;
+        world.integration_parameters.num_solver_iterations = solver_iterations;
+        Self { world, sub_steps, ground: None, joints: Vec::new() }
+    }
+
+    /// The plane `z = 0`.
+    pub fn add_ground(&mut self) {
+        let plane = ColliderBuilder::halfspace(Unit::new_unchecked(Vector::Z))
+            .friction(FRICTION)
+            .friction_combine_rule(CoefficientCombineRule::Multiply)
+            .restitution(0.0)
+            .collision_groups(InteractionGroups::new(GROUND, ROBOT, InteractionTestMode::And));
+        self.ground = Some(self.world.insert_collider(plane, None));
+    }
+
+    /// A fixed body at the origin, to hang a multibody from.
+    pub fn add_anchor(&mut self) -> RigidBodyHandle {
+        self.world.insert_body(RigidBodyBuilder::fixed())
+    }
+
+    /// A dynamic body with its frame at `origin` (world), made of `geoms` given in that frame.
+    /// Mass and inertia come from the geoms at `density`, as MuJoCo's `inertiafromgeom`.
+    pub fn add_body(&mut self, origin: [f32; 3], density: f32, geoms: &[ColliderBuilder]) -> BodyPart {
+        let body = self.world.insert_body(
+            RigidBodyBuilder::dynamic().translation(Vector::from(origin)).can_sleep(false).angular_damping(0.0),
+        );
+        let mut first = None;
+        for geom in geoms {
+            let geom = geom
+                .clone()
+                .density(density)
+                .friction(FRICTION)
+                .friction_combine_rule(CoefficientCombineRule::Multiply)
+                .collision_groups(InteractionGroups::new(ROBOT, GROUND, InteractionTestMode::And));
+            let handle = self.world.insert_collider(geom, Some(body));
+            first.get_or_insert(handle);
+        }
+        let collider = first.expect("a body has at least one geom");
+        BodyPart { body, collider }
+    }
+
+    /// A joint from `parent` to `child` at `anchor` (world coordinates, bodies still at
+    /// their build poses) about or along `axis`, limited to `limits` if given.
+    pub fn add_joint(
+        &mut self,
+        kind: JointKind,
+        parent: RigidBodyHandle,
+        child: RigidBodyHandle,
+        anchor: [f32; 3],
+        axis: [f32; 3],
+        limits: Option<[f32; 2]>,
+    ) -> Joint {
+        let anchor = Vector::from(anchor);
+        let axis = Vector::from(axis).normalize();
+        let local1 = anchor - self.world.bodies[parent].translation();
+        let local2 = anchor - self.world.bodies[child].translation();
+        let mut data: GenericJoint = match kind {
+            JointKind::Hinge => RevoluteJointBuilder::new(axis)
+                .local_anchor1(local1)
+                .local_anchor2(local2)
+                .contacts_enabled(false)
+                .into(),
+            JointKind::Slider => PrismaticJointBuilder::new(axis)
+                .local_anchor1(local1)
+                .local_anchor2(local2)
+                .contacts_enabled(false)
+                .into(),
+        };
+        if let Some(limits) = limits {
+            let axis = match kind {
+                JointKind::Hinge => JointAxis::AngX,
+                JointKind::Slider => JointAxis::LinX,
+            };
+            data.set_limits(axis, limits);
+        }
+        let handle = self.world.multibody_joints.insert(parent, child, data, true).expect("a tree of joints");
+        let joint = Joint { handle, parent, child, kind, axis, limits };
+        self.joints.push(joint);
+        joint
+    }
+
+    /// Frees `torso` in the x-z plane (slide x, slide z, hinge y) relative to a fixed
+    /// anchor, like the `ignore*` root joints of PyBullet's planar walkers. The pivot is
+    /// the torso's centre of mass; for a free planar body that choice does not change the
+    /// motion.
+    pub fn add_planar_root(&mut self, torso: RigidBodyHandle) {
+        let anchor = self.add_anchor();
+        let centre = self.world.bodies[torso].center_of_mass();
+        let root = GenericJointBuilder::new(JointAxesMask::LIN_Y | JointAxesMask::ANG_X | JointAxesMask::ANG_Z)
+            .local_anchor1(centre)
+            .local_anchor2(centre - self.world.bodies[torso].translation())
+            .contacts_enabled(false);
+        self.world.multibody_joints.insert(anchor, torso, root, true).expect("the root joint");
+    }
+
+    /// Clears rapier's default joint damping, so only our torques and the contacts act.
+    pub fn remove_joint_damping(&mut self) {
+        let handle = self.joints.first().expect("a robot with joints").handle;
+        let (multibody, _) = self.world.multibody_joints.get_mut(handle).expect("joint in the world");
+        multibody.damping_mut().fill(0.0);
+    }
+
+    /// Sets joint `i` to `position` with zero joint velocity (PyBullet's `resetJointState`)
+    /// and moves the bodies accordingly.
+    pub fn reset_joint(&mut self, i: usize, position: f32) {
+        let joint = self.joints[i];
+        let (current, _) = self.joint_state(i);
+        let (multibody, link_id) = self.world.multibody_joints.get_mut(joint.handle).expect("joint in the world");
+        let offset = multibody.link(link_id).expect("link of the joint").assembly_id();
+        let mut displacement = vec![0.0; multibody.ndofs()];
+        displacement[offset] = position - current;
+        multibody.apply_displacements(&displacement);
+        multibody.generalized_velocity_mut()[offset] = 0.0;
+        multibody.forward_kinematics(&self.world.bodies, false);
+        multibody.update_rigid_bodies(&mut self.world.bodies, true);
+    }
+
+    /// `(position, velocity)` of joint `i`.
+    pub fn joint_state(&self, i: usize) -> (f32, f32) {
+        let joint = &self.joints[i];
+        let (multibody, link_id) = self.world.multibody_joints.get(joint.handle).expect("joint in the world");
+        let link = multibody.link(link_id).expect("link of the joint");
+        let coordinate = match joint.kind {
+            JointKind::Slider => 0,
+            JointKind::Hinge => 3,
+        };
+        (link.joint().coords()[coordinate], multibody.joint_velocity(link)[0])
+    }
+
+    /// One control step: `efforts[i]` (N·m or N) held on joint `i` for every sub-step.
+    /// Fails if the simulator produced a non-finite state.
+    pub fn step(&mut self, efforts: &[f32]) -> Result<(), &'static str> {
+        for _ in 0..self.sub_steps {
+            self.apply_efforts(efforts);
+            self.world.step();
+            if !self.world.quarantine().is_empty() {
+                return Err("body state");
+            }
+        }
+        Ok(())
+    }
+
+    fn apply_efforts(&mut self, efforts: &[f32]) {
+        let bodies = &mut self.world.bodies;
+        for joint in &self.joints {
+            for handle in [joint.parent, joint.child] {
+                bodies[handle].reset_forces(false);
+                bodies[handle].reset_torques(false);
+            }
+        }
+        for (joint, &effort) in self.joints.iter().zip(efforts) {
+            let push = *bodies[joint.parent].rotation() * joint.axis * effort;
+            match joint.kind {
+                JointKind::Hinge => {
+                    bodies[joint.child].add_torque(push, false);
+                    bodies[joint.parent].add_torque(-push, false);
+                }
+                JointKind::Slider => {
+                    bodies[joint.child].add_force(push, false);
+                    bodies[joint.parent].add_force(-push, false);
+                }
+            }
+        }
+    }
+
+    /// Whether `collider` touches the ground (has an active contact with it).
+    pub fn touches_ground(&self, collider: ColliderHandle) -> bool {
+        self.ground
+            .and_then(|ground| self.world.narrow_phase.contact_pair(collider, ground))
+            .is_some_and(|pair| pair.has_any_active_contact())
+    }
+
+    /// Sets the root's velocity along x (its first degree of freedom), as a shove would.
+    #[cfg(test)]
+    pub fn shove(&mut self, speed: f32) {
+        let handle = self.joints.first().expect("a robot with joints").handle;
+        let (multibody, _) = self.world.multibody_joints.get_mut(handle).expect("joint in the world");
+        multibody.generalized_velocity_mut()[0] = speed;
+        multibody.forward_kinematics(&self.world.bodies, false);
+        multibody.update_rigid_bodies(&mut self.world.bodies, true);
+    }
+
+    /// Kinetic plus potential energy of every dynamic body (for conservation tests).
+    #[cfg(test)]
+    pub fn mechanical_energy(&self) -> f64 {
+        self.world
+            .bodies
+            .iter()
+            .filter(|(_, body)| body.is_dynamic())
+            .map(|(_, body)| {
+                let (v, w) = (body.linvel(), body.angvel());
+                let local_w = body.rotation().inverse() * w;
+                let inertia = body.mass_properties().local_mprops.reconstruct_inertia_matrix();
+                let kinetic = 0.5 * body.mass() * v.length_squared() + 0.5 * local_w.dot(inertia * local_w);
+                f64::from(kinetic) + f64::from(body.mass() * GRAVITY * body.center_of_mass().z)
+            })
+            .sum()
+    }
+
+    pub fn body(&self, handle: RigidBodyHandle) -> &RigidBody {
+        &self.world.bodies[handle]
+    }
+}
+
+/// A body and its first geom (the one whose ground contact a task may watch).
+#[derive(Debug, Clone, Copy)]
+pub struct BodyPart {
+    pub body: RigidBodyHandle,
+    pub collider: ColliderHandle,
+}
+
+/// Roll, pitch and yaw of a rotation, as Bullet's `getEulerFromQuaternion` (the
+/// rotation is `Rz(yaw) · Ry(pitch) · Rx(roll)`).
+pub fn roll_pitch_yaw(q: &Rotation) -> [f32; 3] {
+    let (x, y, z, w) = (q.x, q.y, q.z, q.w);
+    let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
+    let pitch = (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin();
+    let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+    [roll, pitch, yaw]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A lone hinged rod driven by a constant torque gains `τ·t/I` of angular speed.
+    #[test]
+    fn a_joint_torque_accelerates_by_torque_over_inertia() {
+        let mut robot = Robot::new(0.01, 4, 4);
+        robot.world.gravity = Vector::ZERO;
+        let anchor = robot.add_anchor();
+        let rod = robot.add_body([0.0, 0.0, 0.0], 1000.0, &[capsule([0.0, 0.0, 0.0], [0.0, 0.0, 0.5], 0.05)]);
+        robot.add_joint(JointKind::Hinge, anchor, rod.body, [0.0; 3], [0.0, 1.0, 0.0], None);
+        robot.remove_joint_damping();
+        let inertia = {
+            let body = robot.body(rod.body);
+            let com = body.center_of_mass();
+            let about_com = body.mass_properties().local_mprops.reconstruct_inertia_matrix();
+            // Rotation about y through the anchor (parallel-axis theorem).
+            about_com.y_axis.y + body.mass() * (com.x * com.x + com.z * com.z)
+        };
+        for _ in 0..10 {
+            robot.step(&[2.0]).unwrap();
+        }
+        let (_, speed) = robot.joint_state(0);
+        let expected = 2.0 * 0.1 / inertia;
+        assert!((speed - expected).abs() < 2e-3 * expected, "speed {speed}, expected {expected}");
+    }
+
+    #[test]
+    fn euler_angles_match_bullets_convention() {
+        let q = Rotation::from_euler(glamx::EulerRot::ZYX, 0.3, -0.2, 0.1);
+        let [r, p, y] = roll_pitch_yaw(&q);
+        assert!((r - 0.1).abs() < 1e-5 && (p + 0.2).abs() < 1e-5 && (y - 0.3).abs() < 1e-5);
+    }
+}

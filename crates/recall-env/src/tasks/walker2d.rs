@@ -1,0 +1,93 @@
+//! Walker2D, after PyBullet's `Walker2DBulletEnv-v0`: a planar biped free in the x-z
+//! plane, torso plus two legs (thigh, leg, foot) with PyBullet's `walker2d.xml` geometry
+//! (capsules, density 1000, world coordinates as the file's `coordinate="global"`); the
+//! two legs share the plane and, as in PyBullet (`conaffinity="0"`), pass through each
+//! other. Joint axes `(0, −1, 0)`, thigh and leg −150°..0°, foot ±45°. Torque =
+//! 0.40 × coefficient × a, coefficients 100 except 30 on the feet. Alive while the torso
+//! is above 0.8 m and its pitch within ±1 rad. Observation 22 = 8 + 6 × 2 + 2 (right and
+//! left foot contact); see [`super::locomotion`].
+
+use super::locomotion::{CONTROL_DT, Posture, SUB_STEPS, Walker, WalkerBody, WalkerDescription};
+use super::physics::{JointKind, Robot, capsule};
+
+/// Solver iterations per physics step (the limits hold within 5% of their ranges, tested).
+pub const SOLVER_ITERATIONS: usize = 1;
+const THIGH_LIMITS: [f32; 2] = [-150f32.to_radians(), 0.0];
+const FOOT_LIMITS: [f32; 2] = [-45f32.to_radians(), 45f32.to_radians()];
+const AXIS: [f32; 3] = [0.0, -1.0, 0.0];
+
+pub const DESCRIPTION: WalkerDescription = WalkerDescription {
+    name: "Walker2D",
+    build,
+    power: 0.40,
+    power_coefs: &[100.0, 100.0, 30.0, 100.0, 100.0, 30.0],
+    alive: |p: &Posture| p.z > 0.8 && p.pitch.abs() < 1.0,
+};
+
+/// The physics world of the walker, standing as built (feet 4 cm above the ground).
+pub fn build() -> WalkerBody {
+    let mut robot = Robot::new(CONTROL_DT, SUB_STEPS, SOLVER_ITERATIONS);
+    robot.add_ground();
+    let torso = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0, 0.0, 1.45], [0.0, 0.0, 1.05], 0.05)]);
+    robot.add_planar_root(torso.body);
+    let mut parts = vec![torso.body];
+    let mut feet = Vec::with_capacity(2);
+    for _ in ["right", "left"] {
+        let thigh = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0, 0.0, 1.05], [0.0, 0.0, 0.6], 0.05)]);
+        let leg = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0, 0.0, 0.6], [0.0, 0.0, 0.1], 0.04)]);
+        let foot = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0, 0.0, 0.1], [0.2, 0.0, 0.1], 0.06)]);
+        robot.add_joint(JointKind::Hinge, torso.body, thigh.body, [0.0, 0.0, 1.05], AXIS, Some(THIGH_LIMITS));
+        robot.add_joint(JointKind::Hinge, thigh.body, leg.body, [0.0, 0.0, 0.6], AXIS, Some(THIGH_LIMITS));
+        robot.add_joint(JointKind::Hinge, leg.body, foot.body, [0.0, 0.0, 0.1], AXIS, Some(FOOT_LIMITS));
+        parts.extend([thigh.body, leg.body, foot.body]);
+        feet.push(foot.collider);
+    }
+    robot.remove_joint_damping();
+    WalkerBody { robot, torso: torso.body, parts, feet }
+}
+
+/// The Walker2D task with its time limit.
+pub fn walker2d(max_episode_steps: usize) -> Walker {
+    Walker::new(&DESCRIPTION, max_episode_steps)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::locomotion::checks;
+    use super::*;
+
+    #[test]
+    fn sizes_bounds_and_velocity_entries_match_pybullet() {
+        checks::sizes(&DESCRIPTION, 22, 6);
+    }
+
+    #[test]
+    fn the_same_seed_and_actions_give_bitwise_identical_trajectories() {
+        checks::determinism(&DESCRIPTION);
+    }
+
+    #[test]
+    fn with_zero_torque_the_walker_falls_and_the_episode_ends() {
+        let mut env = walker2d(1000);
+        let (_, _, steps) = checks::rollout(&mut env, 0, |_| vec![0.0; 6]);
+        assert!(steps < 1000, "a limp walker must fall below 0.8 m or tip past 1 rad, took {steps} steps");
+    }
+
+    #[test]
+    fn joint_limits_hold_under_full_torque() {
+        checks::limits_hold(&DESCRIPTION, 0.1, |t| vec![if (t / 20) % 2 == 0 { 1.0 } else { -1.0 }; 6]);
+    }
+
+    #[test]
+    fn moving_forward_earns_progress_and_moving_backward_loses_it() {
+        checks::forward_beats_backward(&DESCRIPTION);
+    }
+
+    #[test]
+    fn random_actions_earn_a_return_in_the_documented_range() {
+        // Random torques topple the walker within tens of steps (PyBullet's random
+        // Walker2D scores about 15). Documented range for the mean of 10 episodes: [-20, 150].
+        let (ret, length) = checks::random_return(&DESCRIPTION, 10);
+        assert!((-20.0..150.0).contains(&ret), "average random return {ret} over episodes of {length} steps");
+    }
+}
