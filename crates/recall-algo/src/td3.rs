@@ -1,0 +1,228 @@
+//! The TD3 family: LSTM-TD3 and its ablations, TD3, DDPG and TD3-OW are configurations of the
+//! one update in [`Td3::update`] (Fujimoto et al. 2018; the paper's algorithm 1).
+//!
+//! | switch | on | off |
+//! | --- | --- | --- |
+//! | `double_critic` | two critics, target `min_j Q_j^-` (clipped double Q) | one critic (Full−DC, DDPG) |
+//! | `target_smoothing` | `a~ = mu^-(o', h') + clip(N(0, σ), -c, c)` | `a~ = mu^-(o', h')` (Full−TPS, DDPG) |
+//! | `policy_delay` | actor and targets step every `d`-th update | `d = 1`: every update (DDPG) |
+//!
+//! The networks (recurrent, MLP, or MLP on an observation window) come from the
+//! [`NetSpec`]; the update does not depend on them.
+
+use candle_core::{Device, Tensor};
+use candle_nn::VarBuilder;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use recall_config::AlgoConfig;
+use recall_nn::{ActionScale, Actor, Checkpoint, Critic, NetSpec, Observation, Valued};
+use recall_replay::Batch;
+
+use crate::networks::{Stream, Target, Trained, matrix, min_in_place, observations};
+use crate::optim::{Adam, Step, polyak};
+use crate::{AlgoError, UpdateReport};
+
+/// The hyperparameters of the update.
+#[derive(Debug, Clone)]
+struct Settings {
+    gamma: f32,
+    tau: f64,
+    policy_delay: u64,
+    target_smoothing: bool,
+    target_noise: f32,
+    noise_clip: f32,
+}
+
+/// A TD3-family learner: actor, one or two critics, their targets and optimisers.
+pub(crate) struct Td3 {
+    spec: NetSpec,
+    settings: Settings,
+    scale: ActionScale,
+    actor: Trained<Actor>,
+    actor_targ: Target<Actor>,
+    /// `Q_1` and, with `double_critic`, `Q_2`, each with its target.
+    critics: Vec<(Trained<Critic>, Target<Critic>)>,
+    actor_opt: Adam,
+    critic_opt: Adam,
+    /// Critic updates applied; the actor steps when it is a multiple of `policy_delay`.
+    updates: u64,
+}
+
+const CRITICS: [(&str, Stream); 2] = [("critic1", Stream::Critic1), ("critic2", Stream::Critic2)];
+
+impl Td3 {
+    pub(crate) fn new(algo: &AlgoConfig, spec: NetSpec, scale: ActionScale, seed: u64) -> Result<Self, AlgoError> {
+        let build_actor = |vb: VarBuilder| Actor::new(&spec, scale.clone(), vb);
+        let build_critic = |vb: VarBuilder| Critic::new(&spec, vb);
+        let actor = Trained::new(seed, Stream::Actor, "actor", build_actor)?;
+        let actor_targ = actor.target("actor", build_actor)?;
+        let count = if algo.double_critic { 2 } else { 1 };
+        let critics = CRITICS[..count]
+            .iter()
+            .map(|&(name, stream)| {
+                let critic = Trained::new(seed, stream, name, build_critic)?;
+                let target = critic.target(name, build_critic)?;
+                Ok((critic, target))
+            })
+            .collect::<Result<Vec<_>, AlgoError>>()?;
+        let actor_opt = Adam::new(&[&actor.params], algo.actor_lr);
+        let critic_params: Vec<_> = critics.iter().map(|(c, _)| &c.params).collect();
+        let critic_opt = Adam::new(&critic_params, algo.critic_lr);
+        let settings = Settings {
+            gamma: algo.gamma as f32,
+            tau: algo.tau,
+            policy_delay: algo.policy_delay as u64,
+            target_smoothing: algo.target_smoothing,
+            target_noise: algo.target_noise as f32,
+            noise_clip: algo.noise_clip as f32,
+        };
+        Ok(Self { spec, settings, scale, actor, actor_targ, critics, actor_opt, critic_opt, updates: 0 })
+    }
+
+    pub(crate) fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    /// The trained actor's parameters.
+    pub(crate) fn actor_params(&self) -> &recall_nn::Params {
+        &self.actor.params
+    }
+
+    /// The actor's frozen view, for acting.
+    pub(crate) fn acting_actor(&self) -> Actor {
+        self.actor.frozen.clone()
+    }
+
+    /// One critic update, and every `policy_delay`-th call an actor update and polyak steps.
+    pub(crate) fn update(&mut self, batch: &Batch, rng: &mut ChaCha8Rng) -> Result<UpdateReport, AlgoError> {
+        let s = &self.settings;
+        let (b, act_dim) = (batch.batch_size, self.spec.act_dim);
+        // h and h' come from the batch; h' of an episode's first transition is (o_0, a_0) with
+        // length 1, as the paper's equation says (the reference code gives zeros there).
+        let (o, o2) = observations(&self.spec, batch)?;
+        let a = matrix(&batch.act, b, act_dim)?;
+
+        // y = r + γ (1 - terminated) min_j Q_j^-(o', a~, h')
+        let y = self.target(batch, &o2, rng)?;
+        let y = Tensor::from_vec(y, b, &Device::Cpu)?;
+
+        // Critic loss: sum over critics of mean (Q_j(o, a, h) - y)².
+        let valued = self.critics.iter().map(|(c, _)| c.net.forward(&o, &a)).collect::<Result<Vec<_>, _>>()?;
+        let mse = |v: &Valued| (&v.q - &y)?.sqr()?.mean_all();
+        let mut loss_q = mse(&valued[0])?;
+        for v in &valued[1..] {
+            loss_q = (loss_q + mse(v)?)?;
+        }
+        let mut report = UpdateReport { loss_q: loss_q.to_scalar()?, ..UpdateReport::default() };
+        report.record_critics(&valued)?;
+        if !report.loss_q.is_finite() || self.critic_opt.step(&loss_q.backward()?)? == Step::NonFinite {
+            report.skipped_non_finite = true;
+            return Ok(report);
+        }
+        self.updates += 1;
+        if !self.updates.is_multiple_of(s.policy_delay) {
+            return Ok(report);
+        }
+
+        // Actor loss: -mean Q_1(o, mu(o, h), h). Only the actor's parameters step here, so the
+        // critic runs through its frozen view and records no gradient for its own parameters.
+        let acted = self.actor.net.forward(&o)?;
+        let q_pi = self.critics[0].0.frozen.forward(&o, &acted.action)?.q;
+        let loss_pi = q_pi.mean_all()?.neg()?;
+        let loss_pi_value: f32 = loss_pi.to_scalar()?;
+        report.loss_pi = Some(loss_pi_value);
+        report.record_actor(acted.memory.as_ref())?;
+        if !loss_pi_value.is_finite() || self.actor_opt.step(&loss_pi.backward()?)? == Step::NonFinite {
+            report.skipped_non_finite = true;
+            return Ok(report);
+        }
+
+        // Polyak: targ ← τ net + (1 - τ) targ, for the actor and every critic.
+        polyak(&self.actor_targ.params, &self.actor.params, s.tau)?;
+        for (critic, target) in &self.critics {
+            polyak(&target.params, &critic.params, s.tau)?;
+        }
+        Ok(report)
+    }
+
+    /// The TD target `y = r + γ (1 - terminated) min_j Q_j^-(o', a~, h')` with the target
+    /// action `a~ = clamp(mu^-(o', h') + clip(N(0, σ), -c, c))` (noise only with
+    /// `target_smoothing`; the minimum over one critic without `double_critic`).
+    pub(crate) fn target(&self, batch: &Batch, o2: &Observation, rng: &mut ChaCha8Rng) -> Result<Vec<f32>, AlgoError> {
+        let s = &self.settings;
+        let mut a2 = self.actor_targ.net.forward(o2)?.action;
+        if s.target_smoothing {
+            let normal = Normal::new(0.0, s.target_noise).map_err(|e| AlgoError::Config(e.to_string()))?;
+            let eps: Vec<f32> =
+                (0..a2.elem_count()).map(|_| normal.sample(rng).clamp(-s.noise_clip, s.noise_clip)).collect();
+            a2 = (&a2 + Tensor::from_vec(eps, a2.shape(), a2.device())?)?;
+        }
+        let a2 = self.scale.clamp(&a2)?;
+        let mut q_next = vec![f32::INFINITY; batch.batch_size];
+        for (_, target) in &self.critics {
+            min_in_place(&mut q_next, &target.net.forward(o2, &a2)?.q.to_vec1::<f32>()?);
+        }
+        Ok(td_target(&batch.rew, &batch.terminated, &q_next, s.gamma))
+    }
+
+    pub(crate) fn save(&self, checkpoint: &mut Checkpoint) -> Result<(), AlgoError> {
+        checkpoint.put_params("", &self.actor.params)?;
+        checkpoint.put_params("target.", &self.actor_targ.params)?;
+        for (critic, target) in &self.critics {
+            checkpoint.put_params("", &critic.params)?;
+            checkpoint.put_params("target.", &target.params)?;
+        }
+        self.actor_opt.save(checkpoint, "optim.actor.")?;
+        self.critic_opt.save(checkpoint, "optim.critic.")?;
+        checkpoint.put_meta("updates", self.updates);
+        Ok(())
+    }
+
+    pub(crate) fn restore(&mut self, checkpoint: &Checkpoint) -> Result<(), AlgoError> {
+        checkpoint.restore_params("", &self.actor.params)?;
+        checkpoint.restore_params("target.", &self.actor_targ.params)?;
+        for (critic, target) in &self.critics {
+            checkpoint.restore_params("", &critic.params)?;
+            checkpoint.restore_params("target.", &target.params)?;
+        }
+        self.actor_opt.restore(checkpoint, "optim.actor.")?;
+        self.critic_opt.restore(checkpoint, "optim.critic.")?;
+        self.updates = checkpoint.meta_parsed("updates")?;
+        Ok(())
+    }
+
+    /// [`Td3::target`] with the batch's `(o', h')` uploaded first, for tests.
+    #[cfg(test)]
+    pub(crate) fn target_of_batch(&self, batch: &Batch, rng: &mut ChaCha8Rng) -> Result<Vec<f32>, AlgoError> {
+        let (_, o2) = observations(&self.spec, batch)?;
+        self.target(batch, &o2, rng)
+    }
+
+    /// Every parameter of the trained and target networks, for tests.
+    #[cfg(test)]
+    pub(crate) fn all_params(&self) -> Vec<&recall_nn::Params> {
+        let mut all = vec![&self.actor.params, &self.actor_targ.params];
+        for (critic, target) in &self.critics {
+            all.extend([&critic.params, &target.params]);
+        }
+        all
+    }
+}
+
+/// `y = r + γ (1 - terminated) q'`. Only a true terminal stops the bootstrap; an episode cut
+/// by a time limit (truncated) bootstraps, since `terminated` is 0.0 there.
+pub(crate) fn td_target(rew: &[f32], terminated: &[f32], q_next: &[f32], gamma: f32) -> Vec<f32> {
+    rew.iter().zip(terminated).zip(q_next).map(|((r, d), q)| r + gamma * (1.0 - d) * q).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::td_target;
+
+    /// r = [1, 2], terminated = [0, 1], γ = 0.5: y = [1 + 0.5 · q'_0, 2].
+    #[test]
+    fn the_td_target_bootstraps_only_without_a_terminal() {
+        assert_eq!(td_target(&[1.0, 2.0], &[0.0, 1.0], &[8.0, 7.0], 0.5), vec![5.0, 2.0]);
+        assert_eq!(td_target(&[-1.0], &[0.0], &[0.0], 0.99), vec![-1.0]);
+    }
+}
