@@ -4,7 +4,7 @@
 //!
 //! Layout:
 //! - [`env`]: the `Env` trait, a step's outcome and a task's [`TaskSpec`];
-//! - [`tasks`]: one file per task (`pendulum.rs`, ...);
+//! - [`tasks`]: one file per task (`pendulum.rs`, `hopper.rs`, ...) and the physics they share;
 //! - [`sensor`]: POMDP-RV / -FLK / -RN / -RSM as composable stages;
 //! - [`registry`]: task names, their parsing and construction.
 //!

@@ -13,7 +13,7 @@ use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use crate::env::Env;
 use crate::sensor::{Sensed, SensorError, SensorModel};
 use crate::tasks::{
-    InvertedDoublePendulum, InvertedPendulum, Pendulum, half_cheetah, hopper, inverted_double_pendulum,
+    InvertedDoublePendulum, InvertedPendulum, Pendulum, ant, half_cheetah, hopper, inverted_double_pendulum,
     inverted_pendulum, locomotion, pendulum, walker2d,
 };
 
@@ -62,6 +62,12 @@ const TASKS: &[TaskEntry] = &[
         summary: "PyBullet Walker2DBulletEnv on rapier3d: planar biped, obs 22, torques on 6 joints",
         default_max_steps: locomotion::MAX_EPISODE_STEPS,
         build: |max_steps| Box::new(walker2d::walker2d(max_steps)),
+    },
+    TaskEntry {
+        name: "Ant",
+        summary: "PyBullet AntBulletEnv on rapier3d: quadruped free in 3D, obs 28, torques on 8 joints",
+        default_max_steps: locomotion::MAX_EPISODE_STEPS,
+        build: |max_steps| Box::new(ant::ant(max_steps)),
     },
 ];
 
@@ -125,7 +131,7 @@ impl FromStr for TaskId {
 
     fn from_str(text: &str) -> Result<Self, Self::Err> {
         let text = text.trim();
-        let (task_part, sensor_part) = match text.find(|c| c == '/' || c == '(') {
+        let (task_part, sensor_part) = match text.find(['/', '(']) {
             Some(i) if text.as_bytes()[i] == b'(' => {
                 let close = text.find(')').ok_or_else(|| RegistryError::Malformed(text.into()))?;
                 let rest = &text[close + 1..];

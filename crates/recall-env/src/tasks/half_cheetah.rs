@@ -13,9 +13,10 @@ use std::f32::consts::PI;
 use super::locomotion::{CONTROL_DT, Posture, SUB_STEPS, Walker, WalkerBody, WalkerDescription};
 use super::physics::{BodyPart, JointKind, Robot, capsule};
 
-/// Solver iterations per physics step: with fewer, full torque pushes the light feet
-/// past their limits by more than 5% of the range.
-pub const SOLVER_ITERATIONS: usize = 4;
+/// Solver iterations per physics step. One is enough with the soft-limit brake
+/// ([`Robot::brake_at_limits`]); without it full torque pushes the light front foot
+/// about 0.09 rad past its limit, and four iterations cost about 3× the time.
+pub const SOLVER_ITERATIONS: usize = 1;
 pub const TOTAL_MASS: f32 = 14.0;
 const RADIUS: f32 = 0.046;
 const AXIS: [f32; 3] = [0.0, 1.0, 0.0];

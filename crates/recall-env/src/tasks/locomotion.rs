@@ -17,7 +17,9 @@
 //! `−2 · mean|a · speed| − 0.1 · mean a²` (speed as observed), and `−0.1` per joint
 //! within 1% of a limit. Torque on joint `i` is `power × coefficient_i × a_i`, `a` clipped
 //! to ±1. Reset perturbs every joint uniformly by ±0.1 from its build pose, kept within
-//! the joint's limits.
+//! the joint's limits, and gives every joint the soft-limit brake of [`super::physics`]
+//! sized by its torque at full action (PyBullet has no such brake; rapier needs it to keep
+//! one-iteration limits tight).
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -66,6 +68,13 @@ pub struct WalkerDescription {
     pub power_coefs: &'static [f32],
     /// PyBullet's `alive_bonus > 0`.
     pub alive: fn(&Posture) -> bool,
+}
+
+impl WalkerDescription {
+    /// Each joint's torque at full action, `power × coefficient`.
+    pub fn max_efforts(&self) -> Vec<f32> {
+        self.power_coefs.iter().map(|coef| self.power * coef).collect()
+    }
 }
 
 /// A PyBullet-style walker task.
@@ -175,6 +184,7 @@ impl Env for Walker {
         check_sizes(&self.spec, None, obs)?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut body = (self.description.build)();
+        body.robot.brake_at_limits(&self.description.max_efforts());
         for i in 0..body.robot.joints.len() {
             let (position, _) = body.robot.joint_state(i);
             let [low, high] = body.robot.joints[i].limits.expect("walker joints are limited");
@@ -274,8 +284,9 @@ pub mod checks {
         assert_eq!(rollout(&mut env, 11, policy), first, "resetting the same env again changes nothing");
     }
 
-    /// Runs `steps` steps of `policy` and asserts the joints stayed within their limits
-    /// (with `slack` for the constraint solver) and the observation's invariants held.
+    /// Runs 300 steps of `policy` (resetting whenever an episode ends) and asserts the
+    /// joints stayed within their limits (with `slack` for the constraint solver and the
+    /// soft-limit brake) and the observation's invariants held.
     pub fn limits_hold(description: &'static WalkerDescription, slack: f32, policy: impl Fn(usize) -> Vec<f32>) {
         let mut env = Walker::new(description, MAX_EPISODE_STEPS);
         let mut obs = vec![0.0f32; env.spec().obs_dim];
@@ -288,7 +299,7 @@ pub mod checks {
             assert!(obs.iter().all(|o| o.abs() <= 5.0));
             assert!((obs[1].powi(2) + obs[2].powi(2) - 1.0).abs() < 1e-3, "heading is a sin/cos pair");
             if step.done() {
-                break;
+                env.reset(t as u64, &mut obs).unwrap();
             }
         }
     }

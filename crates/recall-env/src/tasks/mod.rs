@@ -3,8 +3,9 @@
 //!
 //! The PyBullet-style tasks are simulated with rapier3d: [`physics`] holds the world,
 //! stepping and joint plumbing they share, [`locomotion`] the observation and reward of
-//! PyBullet's walkers (Hopper, HalfCheetah, Walker2D).
+//! PyBullet's walkers (Hopper, HalfCheetah, Walker2D, Ant).
 
+pub mod ant;
 pub mod half_cheetah;
 pub mod hopper;
 pub mod inverted_double_pendulum;
