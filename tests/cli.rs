@@ -1,1 +1,123 @@
-#[test] fn t(){}
+//! The `recall` binary as a user runs it: task inspection, config errors, and a tiny
+//! training run that writes a complete run directory.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use serde_json::Value;
+
+fn recall(args: &[&str], dir: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_recall")).args(args).current_dir(dir).output().expect("recall runs")
+}
+
+fn stdout_lines(output: &Output) -> Vec<Value> {
+    assert!(output.status.success(), "recall failed: {}", String::from_utf8_lossy(&output.stderr));
+    String::from_utf8(output.stdout.clone()).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+}
+
+#[test]
+fn env_list_json_gives_every_spec() {
+    let dir = tempfile::tempdir().unwrap();
+    let tasks = stdout_lines(&recall(&["env", "list", "--json"], dir.path()));
+    let pendulum = tasks.iter().find(|t| t["name"] == "Pendulum").expect("Pendulum is listed");
+    assert_eq!(pendulum["obs_dim"], 3);
+    assert_eq!(pendulum["act_dim"], 1);
+    assert_eq!(pendulum["action_low"], serde_json::json!([-2.0]));
+    assert_eq!(pendulum["action_high"], serde_json::json!([2.0]));
+    assert_eq!(pendulum["velocity_entries"], serde_json::json!([2]));
+    assert_eq!(pendulum["max_episode_steps"], 200);
+    let table = recall(&["env", "list"], dir.path());
+    assert!(String::from_utf8_lossy(&table.stdout).contains("Pendulum"));
+}
+
+#[test]
+fn env_rollout_is_one_reproducible_json_line_per_step() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = || stdout_lines(&recall(&["env", "rollout", "Pendulum/POMDP-RV", "--seed", "3"], dir.path()));
+    let lines = run();
+    assert_eq!(lines.len(), 201, "the reset line and 200 steps");
+    assert_eq!(lines[0]["observation"].as_array().unwrap().len(), 2, "RV leaves cos and sin");
+    assert_eq!(lines[200]["truncated"], true);
+    assert!(lines[1..200].iter().all(|l| l["truncated"] == false && l["terminated"] == false));
+    assert_eq!(lines, run(), "the same seed gives the same rollout");
+}
+
+#[test]
+fn env_rollout_follows_an_actions_file() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("actions.jsonl"), "[2.0]\n[-5.0]\n\n[0.5]\n").unwrap();
+    let lines =
+        stdout_lines(&recall(&["env", "rollout", "Pendulum", "--seed", "1", "--actions", "actions.jsonl"], dir.path()));
+    assert_eq!(lines.len(), 4, "the reset line and one line per action");
+    assert_eq!(lines[2]["action"], serde_json::json!([-5.0]));
+    // The reward of the first step is computed from the reset state and the torque 2.
+    let o = lines[0]["observation"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect::<Vec<_>>();
+    let theta = o[1].atan2(o[0]);
+    let expected = -(theta * theta + 0.1 * o[2] * o[2] + 0.001 * 4.0);
+    assert!((lines[1]["reward"].as_f64().unwrap() - expected).abs() < 1e-5);
+    std::fs::write(dir.path().join("bad.jsonl"), "[1.0, 2.0]\n").unwrap();
+    let bad = recall(&["env", "rollout", "Pendulum", "--actions", "bad.jsonl"], dir.path());
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("bad.jsonl:1"), "{}", String::from_utf8_lossy(&bad.stderr));
+}
+
+#[test]
+fn an_unknown_task_is_an_error_that_lists_the_known_ones() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = recall(&["env", "rollout", "Hoper"], dir.path());
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("unknown task `Hoper`") && err.contains("Pendulum"), "{err}");
+}
+
+#[test]
+fn a_bad_config_key_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("bad.toml"), "[algo]\ngama = 0.9\n").unwrap();
+    let out = recall(&["train", "bad.toml"], dir.path());
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("algo.gama"), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = recall(&["train", "--set", "algo.gamma=2"], dir.path());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("algo.gamma"), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
+#[test]
+fn a_tiny_training_run_writes_its_run_directory() {
+    let dir = tempfile::tempdir().unwrap();
+    let args = [
+        "train",
+        "--quiet",
+        "--run-name",
+        "tiny",
+        "--set",
+        "train.total_steps=600",
+        "--set",
+        "train.start_steps=200",
+        "--set",
+        "train.update_after=200",
+        "--set",
+        "train.steps_per_epoch=300",
+        "--set",
+        "train.test_episodes=1",
+        "--set",
+        "algo.batch_size=16",
+        "--set",
+        "network.memory_pre=[16]",
+        "--set",
+        "network.memory_size=16",
+        "--set",
+        "network.current=[16]",
+        "--set",
+        "network.integrate=[16]",
+    ];
+    let out = recall(&args, dir.path());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let run = dir.path().join("runs/tiny");
+    let progress = std::fs::read_to_string(run.join("progress.txt")).unwrap();
+    let rows: Vec<&str> = progress.lines().collect();
+    assert_eq!(rows.len(), 3, "a header and two epochs:\n{progress}");
+    assert!(rows[0].starts_with("Epoch\tAverageEpRet"));
+    let config: Value = serde_json::from_str(&std::fs::read_to_string(run.join("config.json")).unwrap()).unwrap();
+    assert_eq!(config["exp_name"], "lstm-td3-5");
+    assert!(run.join("config.toml").exists() && run.join("checkpoints/latest.safetensors").exists());
+}

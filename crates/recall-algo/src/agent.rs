@@ -8,6 +8,7 @@
 //! noise), so a loaded agent acts and updates exactly as the saved one would have.
 
 use std::path::Path;
+use std::time::Instant;
 
 use rand_chacha::ChaCha8Rng;
 use recall_config::{Algorithm, RunConfig};
@@ -16,6 +17,7 @@ use recall_nn::{Checkpoint, NetSpec, actor_snapshot};
 use recall_replay::Batch;
 
 use crate::networks::{Stream, seeded};
+use crate::optim::PhaseTimes;
 use crate::policy::{Policy, PolicyNet, action_scale};
 use crate::sac::Sac;
 use crate::td3::Td3;
@@ -33,6 +35,8 @@ pub struct Agent {
     update_rng: ChaCha8Rng,
     /// Updates skipped because a loss, gradient or new parameter was not finite.
     skipped: u64,
+    /// Where update time went, for the learner benchmark.
+    phases: PhaseTimes,
     algo: Algorithm,
 }
 
@@ -64,6 +68,7 @@ impl Agent {
             policy: Policy::new(spec, net, config.algo.act_noise, bounds.clone()),
             update_rng: seeded(config.seed, Stream::UpdateNoise),
             skipped: 0,
+            phases: PhaseTimes::default(),
             algo: config.algo.name,
         })
     }
@@ -87,10 +92,14 @@ impl Agent {
     /// `policy_delay`-th applied update. A non-finite loss, gradient or new parameter skips
     /// the rest of the update, leaves every network as it was, and is counted.
     pub fn update(&mut self, batch: &Batch) -> Result<UpdateReport, AlgoError> {
+        let clock = Instant::now();
+        let (backward, optimiser) = (self.phases.backward, self.phases.optimiser);
         let report = match &mut self.learner {
-            Learner::Td3(td3) => td3.update(batch, &mut self.update_rng)?,
-            Learner::Sac(sac) => sac.update(batch, &mut self.update_rng)?,
+            Learner::Td3(td3) => td3.update(batch, &mut self.update_rng, &mut self.phases)?,
+            Learner::Sac(sac) => sac.update(batch, &mut self.update_rng, &mut self.phases)?,
         };
+        let other = (self.phases.backward - backward) + (self.phases.optimiser - optimiser);
+        self.phases.forward += clock.elapsed().saturating_sub(other);
         self.skipped += u64::from(report.skipped_non_finite);
         Ok(report)
     }
@@ -101,6 +110,11 @@ impl Agent {
             Learner::Td3(td3) => td3.updates(),
             Learner::Sac(sac) => sac.updates(),
         }
+    }
+
+    /// Time spent in forward passes, backward passes and optimiser steps so far.
+    pub fn phase_times(&self) -> PhaseTimes {
+        self.phases
     }
 
     /// Updates that were (partly) skipped for a non-finite value.

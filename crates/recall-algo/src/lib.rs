@@ -42,6 +42,7 @@ mod td3;
 mod tests;
 
 pub use agent::{Agent, CHECKPOINT_FORMAT};
+pub use optim::PhaseTimes;
 pub use policy::Policy;
 pub use recall_replay::Batch;
 

@@ -17,6 +17,8 @@ use candle_core::{CpuStorage, InplaceOp1, InplaceOp2, Layout, Tensor, Var, bail}
 use recall_nn::kernels::with_host;
 use recall_nn::{Checkpoint, Params};
 
+use std::time::{Duration, Instant};
+
 use crate::AlgoError;
 
 const BETA1: f32 = 0.9;
@@ -285,4 +287,31 @@ mod tests {
         assert_eq!(adam.step, 0);
         assert!(adam.slots.iter().all(|s| s.m.iter().all(|&m| m == 0.0)), "moments untouched");
     }
+}
+
+/// Wall time updates spend in each phase, summed over updates; `recall bench learner`
+/// prints the shares. Forward is what remains of an update after the other two.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PhaseTimes {
+    pub forward: Duration,
+    pub backward: Duration,
+    /// Adam steps and polyak averaging.
+    pub optimiser: Duration,
+}
+
+impl PhaseTimes {
+    pub(crate) fn optimiser<T>(&mut self, work: impl FnOnce() -> T) -> T {
+        let clock = Instant::now();
+        let out = work();
+        self.optimiser += clock.elapsed();
+        out
+    }
+}
+
+/// Backpropagates `loss` and steps `opt` with the gradients, timing both phases.
+pub(crate) fn backward_and_step(opt: &mut Adam, loss: &Tensor, phases: &mut PhaseTimes) -> Result<Step, AlgoError> {
+    let clock = Instant::now();
+    let grads = loss.backward()?;
+    phases.backward += clock.elapsed();
+    phases.optimiser(|| opt.step(&grads))
 }

@@ -12,7 +12,7 @@ use recall_nn::{ActionScale, Checkpoint, Critic, GaussianActor, NetSpec, Params,
 use recall_replay::Batch;
 
 use crate::networks::{Stream, Target, Trained, matrix, min_in_place, observations, seeded};
-use crate::optim::{Adam, Step, polyak};
+use crate::optim::{Adam, PhaseTimes, Step, backward_and_step, polyak};
 use crate::td3::td_target;
 use crate::{AlgoError, UpdateReport};
 
@@ -106,7 +106,12 @@ impl Sac {
     }
 
     /// One update of the critics, the policy, the temperature (when learned) and the targets.
-    pub(crate) fn update(&mut self, batch: &Batch, rng: &mut ChaCha8Rng) -> Result<UpdateReport, AlgoError> {
+    pub(crate) fn update(
+        &mut self,
+        batch: &Batch,
+        rng: &mut ChaCha8Rng,
+        phases: &mut PhaseTimes,
+    ) -> Result<UpdateReport, AlgoError> {
         let (b, act_dim) = (batch.batch_size, self.spec.act_dim);
         let (o, o2) = observations(&self.spec, batch)?;
         let a = matrix(&batch.act, b, act_dim)?;
@@ -127,7 +132,7 @@ impl Sac {
         let loss_q = ((&valued[0].q - &y)?.sqr()?.mean_all()? + (&valued[1].q - &y)?.sqr()?.mean_all()?)?;
         let mut report = UpdateReport { loss_q: loss_q.to_scalar()?, alpha: Some(alpha), ..UpdateReport::default() };
         report.record_critics(&valued)?;
-        if !report.loss_q.is_finite() || self.critic_opt.step(&loss_q.backward()?)? == Step::NonFinite {
+        if !report.loss_q.is_finite() || backward_and_step(&mut self.critic_opt, &loss_q, phases)? == Step::NonFinite {
             report.skipped_non_finite = true;
             return Ok(report);
         }
@@ -143,7 +148,7 @@ impl Sac {
         report.loss_pi = Some(loss_pi_value);
         let log_p = pi.log_prob.detach();
         report.entropy = Some(-log_p.mean_all()?.to_scalar::<f32>()?);
-        if !loss_pi_value.is_finite() || self.actor_opt.step(&loss_pi.backward()?)? == Step::NonFinite {
+        if !loss_pi_value.is_finite() || backward_and_step(&mut self.actor_opt, &loss_pi, phases)? == Step::NonFinite {
             report.skipped_non_finite = true;
             return Ok(report);
         }
@@ -151,15 +156,18 @@ impl Sac {
         if let Temperature::Learned { log_alpha, opt, target_entropy } = &mut self.temperature {
             let log_alpha_t = log_alpha_var(log_alpha).as_tensor();
             let loss_alpha = (log_alpha_t.broadcast_mul(&(log_p + f64::from(*target_entropy))?)?.mean_all()?.neg())?;
-            if opt.step(&loss_alpha.backward()?)? == Step::NonFinite {
+            if backward_and_step(opt, &loss_alpha, phases)? == Step::NonFinite {
                 report.skipped_non_finite = true;
             }
         }
 
         // Polyak: targ ← τ net + (1 - τ) targ, for both critics.
-        for (critic, target) in &self.critics {
-            polyak(&target.params, &critic.params, self.tau)?;
-        }
+        phases.optimiser(|| {
+            for (critic, target) in &self.critics {
+                polyak(&target.params, &critic.params, self.tau)?;
+            }
+            Ok::<_, AlgoError>(())
+        })?;
         Ok(report)
     }
 

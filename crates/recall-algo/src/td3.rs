@@ -19,7 +19,7 @@ use recall_nn::{ActionScale, Actor, Checkpoint, Critic, NetSpec, Observation, Va
 use recall_replay::Batch;
 
 use crate::networks::{Stream, Target, Trained, matrix, min_in_place, observations};
-use crate::optim::{Adam, Step, polyak};
+use crate::optim::{Adam, PhaseTimes, Step, backward_and_step, polyak};
 use crate::{AlgoError, UpdateReport};
 
 /// The hyperparameters of the update.
@@ -94,7 +94,12 @@ impl Td3 {
     }
 
     /// One critic update, and every `policy_delay`-th call an actor update and polyak steps.
-    pub(crate) fn update(&mut self, batch: &Batch, rng: &mut ChaCha8Rng) -> Result<UpdateReport, AlgoError> {
+    pub(crate) fn update(
+        &mut self,
+        batch: &Batch,
+        rng: &mut ChaCha8Rng,
+        phases: &mut PhaseTimes,
+    ) -> Result<UpdateReport, AlgoError> {
         let s = &self.settings;
         let (b, act_dim) = (batch.batch_size, self.spec.act_dim);
         // h and h' come from the batch; h' of an episode's first transition is (o_0, a_0) with
@@ -115,7 +120,7 @@ impl Td3 {
         }
         let mut report = UpdateReport { loss_q: loss_q.to_scalar()?, ..UpdateReport::default() };
         report.record_critics(&valued)?;
-        if !report.loss_q.is_finite() || self.critic_opt.step(&loss_q.backward()?)? == Step::NonFinite {
+        if !report.loss_q.is_finite() || backward_and_step(&mut self.critic_opt, &loss_q, phases)? == Step::NonFinite {
             report.skipped_non_finite = true;
             return Ok(report);
         }
@@ -132,16 +137,19 @@ impl Td3 {
         let loss_pi_value: f32 = loss_pi.to_scalar()?;
         report.loss_pi = Some(loss_pi_value);
         report.record_actor(acted.memory.as_ref())?;
-        if !loss_pi_value.is_finite() || self.actor_opt.step(&loss_pi.backward()?)? == Step::NonFinite {
+        if !loss_pi_value.is_finite() || backward_and_step(&mut self.actor_opt, &loss_pi, phases)? == Step::NonFinite {
             report.skipped_non_finite = true;
             return Ok(report);
         }
 
         // Polyak: targ ← τ net + (1 - τ) targ, for the actor and every critic.
-        polyak(&self.actor_targ.params, &self.actor.params, s.tau)?;
-        for (critic, target) in &self.critics {
-            polyak(&target.params, &critic.params, s.tau)?;
-        }
+        phases.optimiser(|| {
+            polyak(&self.actor_targ.params, &self.actor.params, s.tau)?;
+            for (critic, target) in &self.critics {
+                polyak(&target.params, &critic.params, s.tau)?;
+            }
+            Ok::<_, AlgoError>(())
+        })?;
         Ok(report)
     }
 

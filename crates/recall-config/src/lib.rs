@@ -248,17 +248,20 @@ impl RunConfig {
 
     /// Parses TOML text, applies overrides and validates; `origin` names the text in errors.
     pub fn from_toml(origin: &str, text: &str, overrides: &[String]) -> Result<Self, ConfigError> {
-        let mut table: toml::Table =
-            text.parse().map_err(|e: toml::de::Error| ConfigError::Syntax { origin: origin.into(), message: e.to_string() })?;
+        let mut table: toml::Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| ConfigError::Syntax { origin: origin.into(), message: e.to_string() })?;
         for item in overrides {
             apply_override(&mut table, item)?;
         }
-        let config: Self = serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| ConfigError::Key {
-            origin: origin.into(),
-            key: e.path().to_string(),
-            message: e.into_inner().to_string(),
+        let config: Self = serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
+            ConfigError::Key { origin: origin.into(), key: e.path().to_string(), message: e.into_inner().to_string() }
         })?;
-        config.validate().map_err(|(key, message)| ConfigError::Key { origin: origin.into(), key: key.into(), message })?;
+        config.validate().map_err(|(key, message)| ConfigError::Key {
+            origin: origin.into(),
+            key: key.into(),
+            message,
+        })?;
         Ok(config)
     }
 
@@ -272,7 +275,11 @@ impl RunConfig {
         let a = &self.algo;
         let t = &self.train;
         let unit = |key: &'static str, v: f64| {
-            if (0.0..=1.0).contains(&v) { Ok(()) } else { Err((key, format!("{v} is out of range: it must lie in [0, 1]"))) }
+            if (0.0..=1.0).contains(&v) {
+                Ok(())
+            } else {
+                Err((key, format!("{v} is out of range: it must lie in [0, 1]")))
+            }
         };
         let positive = |key: &'static str, v: f64| {
             if v > 0.0 && v.is_finite() { Ok(()) } else { Err((key, format!("{v} must be a number above 0"))) }
@@ -298,9 +305,12 @@ impl RunConfig {
             return Err(("algo.double_critic", "sac always uses two critics and no target smoothing switch".into()));
         }
         let n = &self.network;
-        for (key, layers) in
-            [("network.memory_pre", &n.memory_pre), ("network.current", &n.current), ("network.integrate", &n.integrate), ("network.mlp", &n.mlp)]
-        {
+        for (key, layers) in [
+            ("network.memory_pre", &n.memory_pre),
+            ("network.current", &n.current),
+            ("network.integrate", &n.integrate),
+            ("network.mlp", &n.mlp),
+        ] {
             if layers.contains(&0) {
                 return Err((key, "a layer of width 0 cannot learn anything".into()));
             }
@@ -312,10 +322,16 @@ impl RunConfig {
         positive("train.max_episode_steps", t.max_episode_steps as f64)?;
         positive("train.threads", t.threads as f64)?;
         if t.update_after < a.batch_size {
-            return Err(("train.update_after", format!("{} is below algo.batch_size {}", t.update_after, a.batch_size)));
+            return Err((
+                "train.update_after",
+                format!("{} is below algo.batch_size {}", t.update_after, a.batch_size),
+            ));
         }
         if self.replay.capacity < a.batch_size {
-            return Err(("replay.capacity", format!("{} is below algo.batch_size {}", self.replay.capacity, a.batch_size)));
+            return Err((
+                "replay.capacity",
+                format!("{} is below algo.batch_size {}", self.replay.capacity, a.batch_size),
+            ));
         }
         Ok(())
     }

@@ -5,7 +5,7 @@
 
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
-use recall_algo::{AlgoError, Agent};
+use recall_algo::{Agent, AlgoError};
 use recall_env::{Env, EnvError, TaskSpec};
 use recall_replay::History;
 

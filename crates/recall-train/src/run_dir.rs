@@ -29,7 +29,9 @@ impl RunDir {
         let mut progress = BufWriter::new(File::create(path.join("progress.txt"))?);
         writeln!(progress, "{}", COLUMNS.join("\t"))?;
         progress.flush()?;
-        let metrics = BufWriter::new(OpenOptions::new().create(true).write(true).truncate(true).open(path.join("metrics.jsonl"))?);
+        let metrics = BufWriter::new(
+            OpenOptions::new().create(true).write(true).truncate(true).open(path.join("metrics.jsonl"))?,
+        );
         Ok(Self { path: path.to_path_buf(), progress, metrics })
     }
 

@@ -40,9 +40,9 @@ pub struct EpochStats {
     q2: Vec<f64>,
     loss_pi: Vec<f64>,
     loss_q: Vec<f64>,
-    act_memory: Vec<f64>,
-    q1_memory: Vec<f64>,
-    q2_memory: Vec<f64>,
+    act_memory: MemoryStats,
+    q1_memory: MemoryStats,
+    q2_memory: MemoryStats,
     entropy: Vec<f64>,
     alpha: Vec<f64>,
     skipped_updates: u64,
@@ -69,9 +69,9 @@ impl EpochStats {
         push(&mut self.q1, Some(report.q1));
         push(&mut self.q2, report.q2);
         push(&mut self.loss_pi, report.loss_pi);
-        push(&mut self.act_memory, report.act_memory);
-        push(&mut self.q1_memory, report.q1_memory);
-        push(&mut self.q2_memory, report.q2_memory);
+        self.act_memory.add(report.act_memory, report.act_memory_range);
+        self.q1_memory.add(report.q1_memory, report.q1_memory_range);
+        self.q2_memory.add(report.q2_memory, report.q2_memory_range);
         push(&mut self.entropy, report.entropy);
         push(&mut self.alpha, report.alpha);
     }
@@ -92,9 +92,9 @@ impl EpochStats {
             q2_vals: Summary::of(&s.q2),
             loss_pi: mean(&s.loss_pi),
             loss_q: mean(&s.loss_q),
-            act_extracted_memory: Summary::of(&s.act_memory),
-            q1_extracted_memory: Summary::of(&s.q1_memory),
-            q2_extracted_memory: Summary::of(&s.q2_memory),
+            act_extracted_memory: s.act_memory.summary(),
+            q1_extracted_memory: s.q1_memory.summary(),
+            q2_extracted_memory: s.q2_memory.summary(),
             entropy: mean(&s.entropy),
             alpha: mean(&s.alpha),
             skipped_updates: s.skipped_updates,
@@ -103,8 +103,34 @@ impl EpochStats {
     }
 }
 
-/// One row of the progress table. Q values and memories are summarised over the
-/// per-update batch means of the epoch.
+/// The extracted memory `ME(h)` of one network over an epoch: the mean of the per-batch
+/// means, and the extremes of every memory unit of every sample.
+#[derive(Debug, Default)]
+struct MemoryStats {
+    means: Vec<f64>,
+    min: Option<f64>,
+    max: Option<f64>,
+}
+
+impl MemoryStats {
+    fn add(&mut self, mean: Option<f32>, range: Option<(f32, f32)>) {
+        self.means.extend(mean.map(f64::from));
+        if let Some((lo, hi)) = range {
+            self.min = Some(self.min.map_or(lo as f64, |m| m.min(lo as f64)));
+            self.max = Some(self.max.map_or(hi as f64, |m| m.max(hi as f64)));
+        }
+    }
+
+    fn summary(&self) -> Option<Summary> {
+        let mut summary = Summary::of(&self.means)?;
+        summary.min = self.min.unwrap_or(summary.min);
+        summary.max = self.max.unwrap_or(summary.max);
+        Some(summary)
+    }
+}
+
+/// One row of the progress table. Q values are summarised over the per-update batch
+/// means of the epoch.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct EpochRecord {
     pub epoch: usize,

@@ -11,7 +11,7 @@
 use std::time::Instant;
 
 use rand_chacha::ChaCha8Rng;
-use recall_algo::{AlgoError, Agent};
+use recall_algo::{Agent, AlgoError};
 use recall_config::RunConfig;
 use recall_env::{EnvError, build};
 use recall_replay::{Batch, EpisodeStore, StoreError, Transition};
@@ -86,7 +86,8 @@ impl Trainer {
         let test_env = EpisodeRunner::new(build(&config.task), l, config.train.max_episode_steps);
         let spec = train_env.spec().clone();
         let agent = Agent::new(&config, spec.obs_dim, spec.act_dim, &spec.action_bounds)?;
-        let store = EpisodeStore::new(config.replay.capacity.min(config.train.total_steps), spec.obs_dim, spec.act_dim)?;
+        let store =
+            EpisodeStore::new(config.replay.capacity.min(config.train.total_steps), spec.obs_dim, spec.act_dim)?;
         let batch = Batch::new(config.algo.batch_size, l, spec.obs_dim, spec.act_dim);
         let seeds = Seeds::new(config.seed);
         Ok(Self {
@@ -164,7 +165,8 @@ impl Trainer {
             }
             if step >= t.update_after && step % t.update_every == 0 {
                 for _ in 0..t.update_every {
-                    self.store.sample(&mut self.sampling_rng, self.batch.history_length, &mut self.batch)
+                    self.store
+                        .sample(&mut self.sampling_rng, self.batch.history_length, &mut self.batch)
                         .expect("the store holds update_after >= batch_size transitions");
                     stats.update(&self.agent.update(&self.batch)?);
                 }
@@ -181,7 +183,8 @@ impl Trainer {
             if (step + 1) % t.steps_per_epoch == 0 || step + 1 == t.total_steps {
                 let epoch = (step + 1).div_ceil(t.steps_per_epoch);
                 for i in 0..t.test_episodes {
-                    let (ret, len) = self.test_env.test_episode(&self.agent, self.seeds.episode(Stream::TestEpisodes, i as u64))?;
+                    let (ret, len) =
+                        self.test_env.test_episode(&self.agent, self.seeds.episode(Stream::TestEpisodes, i as u64))?;
                     stats.test_episode(ret, len);
                 }
                 let record = stats.finish(epoch, step + 1, self.agent.updates(), started.elapsed().as_secs_f64());

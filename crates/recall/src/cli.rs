@@ -21,6 +21,22 @@ pub enum Command {
     /// Look at the tasks: list them, or roll one out step by step.
     #[command(subcommand)]
     Env(EnvCommand),
+    /// Measure speed; prints figures for docs/benchmarks.md.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// Learner updates per second at HalfCheetah's sizes, 1 and 2 threads, with time shares.
+    Learner {
+        /// Seconds of updates per case.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Measure one case in this process (used by the full run, one child per case).
+        #[arg(long)]
+        case: Option<String>,
+    },
 }
 
 #[derive(Debug, clap::Args)]
@@ -67,6 +83,8 @@ pub enum EnvCommand {
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Train(args) => commands::train::run(args),
+        Command::Bench(BenchCommand::Learner { seconds, case: Some(case) }) => commands::bench::learner_case(&case, seconds),
+        Command::Bench(BenchCommand::Learner { seconds, case: None }) => commands::bench::learner(seconds),
         Command::Env(EnvCommand::List { json }) => commands::env::list(json),
         Command::Env(EnvCommand::Rollout { task, seed, actions, max_steps }) => {
             commands::env::rollout(&task, seed, actions.as_deref(), max_steps)

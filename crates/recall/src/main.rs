@@ -1,6 +1,6 @@
 //! The `recall` command. `main` only sets up logging and hands the parsed command line
 //! to [`cli::run`]; each subcommand lives in its own file under `commands/`.
-#![forbid(unsafe_code)]
+#![deny(unsafe_code)]
 
 mod cli;
 mod commands;

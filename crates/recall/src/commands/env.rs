@@ -13,7 +13,11 @@ use serde_json::json;
 pub fn list(as_json: bool) -> anyhow::Result<()> {
     let mut out = std::io::stdout().lock();
     if !as_json {
-        writeln!(out, "{:<26} {:>4} {:>4}  {:<22} {:<12} {:>9}  about", "task", "obs", "act", "action bounds", "velocities", "max steps")?;
+        writeln!(
+            out,
+            "{:<26} {:>4} {:>4}  {:<22} {:<12} {:>9}  about",
+            "task", "obs", "act", "action bounds", "velocities", "max steps"
+        )?;
     }
     for entry in known_tasks() {
         let env = build(&entry.name.parse()?);
@@ -74,7 +78,12 @@ impl ActionSource {
                 let action: Vec<f32> = serde_json::from_str(&text)
                     .with_context(|| format!("{path}:{line}: an action must be a JSON array of numbers"))?;
                 if action.len() != spec.act_dim {
-                    bail!("{path}:{line}: the action has {} entries, {} takes {}", action.len(), spec.name, spec.act_dim);
+                    bail!(
+                        "{path}:{line}: the action has {} entries, {} takes {}",
+                        action.len(),
+                        spec.name,
+                        spec.act_dim
+                    );
                 }
                 return Ok(Some(action));
             },
@@ -88,8 +97,13 @@ pub fn rollout(task: &str, seed: u64, actions: Option<&Path>, max_steps: Option<
     let spec = env.spec().clone();
     let mut source = match actions {
         Some(path) => {
-            let file = std::fs::File::open(path).with_context(|| format!("cannot open actions file {}", path.display()))?;
-            ActionSource::File { lines: std::io::BufReader::new(file).lines(), path: path.display().to_string(), line: 0 }
+            let file =
+                std::fs::File::open(path).with_context(|| format!("cannot open actions file {}", path.display()))?;
+            ActionSource::File {
+                lines: std::io::BufReader::new(file).lines(),
+                path: path.display().to_string(),
+                line: 0,
+            }
         }
         // The action stream is separate from the task's own seed so both stay reproducible.
         None => ActionSource::Random(ChaCha8Rng::seed_from_u64(seed ^ 0xAC71_0000)),

@@ -1,4 +1,5 @@
 //! One file per subcommand.
 
+pub mod bench;
 pub mod env;
 pub mod train;

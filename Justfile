@@ -1,0 +1,18 @@
+# Shortcuts for the commands in the README and docs (`cargo install just` to use them).
+
+# The README's main job: LSTM-TD3(5) on Pendulum/POMDP-FLK(0.2), all in one process.
+train *ARGS:
+    cargo run --release -- train {{ARGS}}
+
+# The README's test command; .ci/run runs the same.
+test:
+    cargo test --workspace --release
+
+# Formatting and lints, as a reviewer will run them.
+check:
+    cargo fmt --all -- --check
+    cargo clippy --workspace --all-targets --release -- -D warnings
+
+# Replay sampling speed and memory per transition.
+bench-replay:
+    cargo bench -p recall-replay --bench sample
