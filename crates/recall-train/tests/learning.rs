@@ -56,7 +56,7 @@ fn ddpg_swings_up_pendulum() {
 
 #[test]
 fn sac_swings_up_pendulum() {
-    assert_learns_pendulum(&test_returns(config("sac", "Pendulum", 15_000, &[])), -400.0);
+    assert_learns_pendulum(&test_returns(config("sac", "Pendulum", 10_000, &[])), -400.0);
 }
 
 /// POMDP-FLK blanks the whole observation 20% of the time. TD3 sees only the current
