@@ -83,7 +83,9 @@ pub enum EnvCommand {
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Train(args) => commands::train::run(args),
-        Command::Bench(BenchCommand::Learner { seconds, case: Some(case) }) => commands::bench::learner_case(&case, seconds),
+        Command::Bench(BenchCommand::Learner { seconds, case: Some(case) }) => {
+            commands::bench::learner_case(&case, seconds)
+        }
         Command::Bench(BenchCommand::Learner { seconds, case: None }) => commands::bench::learner(seconds),
         Command::Env(EnvCommand::List { json }) => commands::env::list(json),
         Command::Env(EnvCommand::Rollout { task, seed, actions, max_steps }) => {

@@ -78,7 +78,8 @@ pub fn learner_case(case: &str, seconds: f64) -> anyhow::Result<()> {
     config.algo.history_length = history_length;
     let mut agent = Agent::new(&config, OBS, ACT, &ActionBounds::symmetric(ACT, 1.0))?;
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let batches: Vec<Batch> = (0..8).map(|_| full_history_batch(&mut rng, config.algo.batch_size, history_length)).collect();
+    let batches: Vec<Batch> =
+        (0..8).map(|_| full_history_batch(&mut rng, config.algo.batch_size, history_length)).collect();
     for batch in &batches[..4] {
         agent.update(batch)?;
     }
