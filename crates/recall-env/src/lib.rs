@@ -3,7 +3,7 @@
 //! a task with its sensor model from a name such as `Pendulum/POMDP-FLK(0.2)`.
 //!
 //! Layout:
-//! - [`env`]: the `Env` trait, a step's outcome and a task's [`TaskSpec`];
+//! - [`env`](mod@env): the `Env` trait, a step's outcome and a task's [`TaskSpec`];
 //! - [`tasks`]: one file per task (`pendulum.rs`, `hopper.rs`, ...) and the physics they share;
 //! - [`sensor`]: POMDP-RV / -FLK / -RN / -RSM as composable stages;
 //! - [`registry`]: task names, their parsing and construction.
