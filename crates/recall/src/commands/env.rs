@@ -56,7 +56,7 @@ fn spec_json(spec: &TaskSpec) -> serde_json::Value {
 
 /// Where the actions of a rollout come from.
 enum ActionSource {
-    Random(ChaCha8Rng),
+    Random(Box<ChaCha8Rng>),
     File { lines: std::io::Lines<std::io::BufReader<std::fs::File>>, path: String, line: usize },
 }
 
@@ -106,7 +106,7 @@ pub fn rollout(task: &str, seed: u64, actions: Option<&Path>, max_steps: Option<
             }
         }
         // The action stream is separate from the task's own seed so both stay reproducible.
-        None => ActionSource::Random(ChaCha8Rng::seed_from_u64(seed ^ 0xAC71_0000)),
+        None => ActionSource::Random(Box::new(ChaCha8Rng::seed_from_u64(seed ^ 0xAC71_0000))),
     };
     let mut out = std::io::stdout().lock();
     let mut obs = vec![0.0f32; spec.obs_dim];
