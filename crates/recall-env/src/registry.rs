@@ -113,11 +113,6 @@ impl TaskId {
     pub fn max_steps(&self) -> usize {
         self.max_steps.unwrap_or(self.entry().default_max_steps)
     }
-
-    /// The same task seen through another sensor model.
-    pub fn with_sensor(&self, sensor: SensorModel) -> Self {
-        Self { sensor, ..self.clone() }
-    }
 }
 
 /// Builds the named task with its sensor model.

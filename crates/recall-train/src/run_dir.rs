@@ -35,10 +35,6 @@ impl RunDir {
         Ok(Self { path: path.to_path_buf(), progress, metrics })
     }
 
-    pub fn path(&self) -> &Path {
-        &self.path
-    }
-
     pub fn checkpoint_path(&self) -> PathBuf {
         self.path.join("checkpoints").join("latest.safetensors")
     }

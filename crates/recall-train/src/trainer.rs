@@ -104,10 +104,6 @@ impl Trainer {
         })
     }
 
-    pub fn agent(&self) -> &Agent {
-        &self.agent
-    }
-
     /// Runs the whole schedule and returns one record per epoch.
     pub fn run(&mut self, observer: &mut dyn Observer) -> Result<Vec<EpochRecord>, TrainError> {
         let t = self.config.train.clone();
