@@ -24,6 +24,81 @@ pub enum Command {
     /// Measure speed; prints figures for docs/benchmarks.md.
     #[command(subcommand)]
     Bench(BenchCommand),
+    /// Run a grid of runs (configs/experiments/*.toml), resumable: finished runs are skipped.
+    Experiment(ExperimentArgs),
+    /// The paper's table: maximum average test return per algorithm and task version.
+    Table(TableArgs),
+    /// Learning curves of runs (mean ± std over seeds) as PNG and SVG.
+    Plot(PlotArgs),
+    /// Test trained agents on other sensor models and history lengths (cross-evaluation).
+    Eval(EvalArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct ExperimentArgs {
+    /// The grid file: algorithms × tasks × sensor models × seeds (× swept keys).
+    pub grid: PathBuf,
+    /// Runs at a time (each is one `recall train` process).
+    #[arg(long, default_value_t = 1)]
+    pub jobs: usize,
+    /// Where the run directories go (default: runs/<grid file name>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// List the runs, finished or not, with the command of each; run nothing.
+    #[arg(long)]
+    pub dry_run: bool,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct TableArgs {
+    /// Run directories, or directories above them.
+    #[arg(required = true)]
+    pub dirs: Vec<PathBuf>,
+    /// Write the table as CSV (one line per algorithm and task version) to this file.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+    /// Write the Markdown table to this file instead of printing it.
+    #[arg(long)]
+    pub markdown: Option<PathBuf>,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct PlotArgs {
+    /// Run directories, or directories above them.
+    #[arg(required = true)]
+    pub dirs: Vec<PathBuf>,
+    /// Writes <OUT>.png and <OUT>.svg.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The progress column to plot, e.g. ActExtractedMemory (for AverageActExtractedMemory).
+    #[arg(long, default_value = "AverageTestEpRet")]
+    pub column: String,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct EvalArgs {
+    /// Run directories (or directories above them), or checkpoint files.
+    #[arg(required = true)]
+    pub paths: Vec<PathBuf>,
+    /// Where to evaluate: task names, or sensor models put on each run's own task
+    /// (e.g. `MDP,POMDP-FLK(0.2)`); default: the run's own task.
+    #[arg(long = "task", visible_alias = "tasks", value_delimiter = ',')]
+    pub tasks: Vec<String>,
+    /// History lengths to act with (e.g. `0,1,3,5`); default: the one the run trained with.
+    #[arg(long = "history-length", visible_alias = "history-lengths", value_delimiter = ',')]
+    pub history_lengths: Vec<usize>,
+    /// Deterministic test episodes per evaluation.
+    #[arg(long, default_value_t = 10)]
+    pub episodes: usize,
+    /// Seeds the episodes' start states and sensor noise.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// One JSON object per evaluation instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Also write <OUT>.csv and the figures <OUT>-sensors and <OUT>-history (PNG and SVG).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -83,6 +158,10 @@ pub enum EnvCommand {
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Train(args) => commands::train::run(args),
+        Command::Experiment(args) => commands::experiment::run(args),
+        Command::Table(args) => commands::table::run(args),
+        Command::Plot(args) => commands::plot::run(args),
+        Command::Eval(args) => commands::eval::run(args),
         Command::Bench(BenchCommand::Learner { seconds, case: Some(case) }) => {
             commands::bench::learner_case(&case, seconds)
         }

@@ -2,4 +2,8 @@
 
 pub mod bench;
 pub mod env;
+pub mod eval;
+pub mod experiment;
+pub mod plot;
+pub mod table;
 pub mod train;

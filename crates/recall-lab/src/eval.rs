@@ -1,0 +1,274 @@
+//! Evaluating trained agents away from where they were trained: deterministic test
+//! episodes on another sensor model of the task (the paper's cross-evaluation, Fig. 6)
+//! and with another history length (Fig. 7). The agent is rebuilt from its run
+//! directory's `config.toml` and `checkpoints/latest.safetensors`.
+//!
+//! What can be evaluated where: the observation and action sizes must match the
+//! training task's (so POMDP-RV, which drops entries, only meets POMDP-RV, as in the
+//! paper); LSTM-TD3 reads a history of any length, TD3-OW only the window it was trained
+//! with, and the baselines on `o_t` alone none.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+
+use recall_algo::Agent;
+use recall_config::{Algorithm, RunConfig};
+use recall_env::{SensorModel, TaskId, TaskSpec, build};
+use recall_train::EpisodeRunner;
+use recall_train::seeds::{Seeds, Stream};
+use serde::Serialize;
+
+use crate::runs::find_run_dirs;
+use crate::table::csv_field;
+use crate::{LabError, mean_std};
+
+/// Where a run directory keeps the agent that is evaluated.
+pub const CHECKPOINT: &str = "checkpoints/latest.safetensors";
+
+/// Where to evaluate: a whole task name, or a sensor model put on each run's own task.
+#[derive(Debug, Clone, PartialEq)]
+pub enum EvalTask {
+    Task(TaskId),
+    Sensor(SensorModel),
+}
+
+impl FromStr for EvalTask {
+    type Err = LabError;
+
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        let task = text.parse::<TaskId>();
+        match (task, text.parse::<SensorModel>()) {
+            (Ok(task), _) => Ok(Self::Task(task)),
+            (Err(_), Ok(sensor)) => Ok(Self::Sensor(sensor)),
+            (Err(task_error), Err(sensor_error)) => Err(LabError::Argument(format!(
+                "`{text}` is neither a task ({task_error}) nor a sensor model ({sensor_error})"
+            ))),
+        }
+    }
+}
+
+impl EvalTask {
+    /// The task version a run trained on `trained` is evaluated on.
+    pub fn for_run(&self, trained: &TaskId) -> TaskId {
+        match self {
+            Self::Task(task) => task.clone(),
+            Self::Sensor(sensor) => TaskId { sensor: sensor.clone(), ..trained.clone() },
+        }
+    }
+}
+
+/// A trained agent and the run it comes from.
+pub struct TrainedAgent {
+    pub dir: PathBuf,
+    pub config: RunConfig,
+    agent: Agent,
+    /// The training task's spec, which an evaluation task must match in sizes.
+    spec: TaskSpec,
+}
+
+impl TrainedAgent {
+    /// Loads a run directory, or a checkpoint file inside one (`<run>/checkpoints/<file>`).
+    pub fn load(path: &Path) -> Result<Self, LabError> {
+        let (dir, checkpoint) = if path.is_file() {
+            let dir = path.parent().and_then(Path::parent).unwrap_or(Path::new("."));
+            (dir.to_path_buf(), path.to_path_buf())
+        } else {
+            (path.to_path_buf(), path.join(CHECKPOINT))
+        };
+        let problem = |message: String| LabError::Eval { dir: dir.clone(), message };
+        let config = RunConfig::load(Some(&dir.join("config.toml")), &[])?;
+        if !checkpoint.is_file() {
+            return Err(problem(format!("no checkpoint at {}", checkpoint.display())));
+        }
+        let spec = build(&config.task).spec().clone();
+        let mut agent = Agent::new(&config, spec.obs_dim, spec.act_dim, &spec.action_bounds)
+            .map_err(|e| problem(format!("building the agent: {e}")))?;
+        agent.load_checkpoint(&checkpoint).map_err(|e| problem(e.to_string()))?;
+        Ok(Self { dir, config, agent, spec })
+    }
+
+    /// The history length the agent was trained with (0 for the baselines without one).
+    pub fn history_length(&self) -> usize {
+        self.config.algo.history_length_used()
+    }
+
+    /// Why the agent cannot run on `task` with a history of `history_length`, if it cannot.
+    pub fn incompatibility(&self, task: &TaskId, history_length: usize) -> Option<String> {
+        let spec = build(task).spec().clone();
+        if (spec.obs_dim, spec.act_dim) != (self.spec.obs_dim, self.spec.act_dim) {
+            return Some(format!(
+                "{task} has observation and action sizes ({}, {}), {} was trained with ({}, {})",
+                spec.obs_dim, spec.act_dim, self.config.task, self.spec.obs_dim, self.spec.act_dim
+            ));
+        }
+        let own = self.history_length();
+        match self.config.algo.name {
+            Algorithm::LstmTd3 => None,
+            _ if history_length == own => None,
+            Algorithm::Td3Ow => Some(format!("TD3-OW's network reads a window of exactly {own}, not {history_length}")),
+            Algorithm::Td3 | Algorithm::Sac => Some(format!(
+                "{} reads no history, so a history length of {history_length} means nothing",
+                self.config.exp_name
+            )),
+        }
+    }
+
+    /// `episodes` deterministic test episodes on `task` with a history of `history_length`,
+    /// their reset seeds drawn from `seed`'s test-episode stream.
+    pub fn evaluate(
+        &self,
+        task: &TaskId,
+        history_length: usize,
+        episodes: usize,
+        seed: u64,
+    ) -> Result<Evaluation, LabError> {
+        if let Some(reason) = self.incompatibility(task, history_length) {
+            return Err(LabError::Eval { dir: self.dir.clone(), message: reason });
+        }
+        let mut runner = EpisodeRunner::new(build(task), history_length, self.config.train.max_episode_steps);
+        let seeds = Seeds::new(seed);
+        let returns = (0..episodes as u64)
+            .map(|i| {
+                let (ret, _len) = runner
+                    .test_episode(self.agent.policy(), seeds.episode(Stream::TestEpisodes, i))
+                    .map_err(|e| LabError::Eval { dir: self.dir.clone(), message: e.to_string() })?;
+                Ok(ret)
+            })
+            .collect::<Result<Vec<f64>, LabError>>()?;
+        let (mean, std) = mean_std(&returns);
+        Ok(Evaluation {
+            run_dir: self.dir.clone(),
+            algorithm: self.config.exp_name.clone(),
+            seed: self.config.seed,
+            trained_task: self.config.task.to_string(),
+            trained_history_length: self.history_length(),
+            task: task.to_string(),
+            history_length,
+            returns,
+            mean,
+            std,
+        })
+    }
+}
+
+/// Every run directory with a checkpoint at or under `paths`; a checkpoint file is taken as it is.
+pub fn find_trained_runs(paths: &[PathBuf]) -> Result<Vec<PathBuf>, LabError> {
+    let mut found = Vec::new();
+    for path in paths {
+        if path.is_file() {
+            found.push(path.clone());
+        } else {
+            found.extend(find_run_dirs(std::slice::from_ref(path), CHECKPOINT)?);
+        }
+    }
+    Ok(found)
+}
+
+/// One trained agent's test episodes on one task version and history length.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Evaluation {
+    pub run_dir: PathBuf,
+    pub algorithm: String,
+    /// The training seed.
+    pub seed: u64,
+    pub trained_task: String,
+    pub trained_history_length: usize,
+    pub task: String,
+    pub history_length: usize,
+    pub returns: Vec<f64>,
+    /// Mean and population standard deviation over the episodes.
+    pub mean: f64,
+    pub std: f64,
+}
+
+/// One line per evaluation.
+pub fn evaluations_csv(evaluations: &[Evaluation]) -> String {
+    let mut out = String::from(
+        "run_dir,algorithm,seed,trained_task,trained_history_length,task,history_length,episodes,mean,std\n",
+    );
+    for e in evaluations {
+        out += &format!(
+            "{},{},{},{},{},{},{},{},{},{}\n",
+            csv_field(&e.run_dir.display().to_string()),
+            csv_field(&e.algorithm),
+            e.seed,
+            csv_field(&e.trained_task),
+            e.trained_history_length,
+            csv_field(&e.task),
+            e.history_length,
+            e.returns.len(),
+            e.mean,
+            e.std
+        );
+    }
+    out
+}
+
+/// The evaluations of one algorithm trained on one task version, evaluated on one task
+/// version with one history length, over its runs (seeds).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvalSummary {
+    pub algorithm: String,
+    pub trained_task: String,
+    pub trained_history_length: usize,
+    pub task: String,
+    pub history_length: usize,
+    /// Mean and population standard deviation of the runs' mean returns.
+    pub mean: f64,
+    pub std: f64,
+}
+
+/// Groups the evaluations over seeds.
+pub fn summarize(evaluations: &[Evaluation]) -> Vec<EvalSummary> {
+    let mut groups: BTreeMap<(String, String, usize, String, usize), Vec<f64>> = BTreeMap::new();
+    for e in evaluations {
+        let key =
+            (e.algorithm.clone(), e.trained_task.clone(), e.trained_history_length, e.task.clone(), e.history_length);
+        groups.entry(key).or_default().push(e.mean);
+    }
+    groups
+        .into_iter()
+        .map(|((algorithm, trained_task, trained_history_length, task, history_length), means)| {
+            let (mean, std) = mean_std(&means);
+            EvalSummary { algorithm, trained_task, trained_history_length, task, history_length, mean, std }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_evaluation_task_is_a_task_or_a_sensor_model_on_the_runs_own_task() {
+        let trained: TaskId = "Pendulum(max_steps=50)/POMDP-RV".parse().unwrap();
+        let sensor: EvalTask = "POMDP-FLK(0.5)".parse().unwrap();
+        assert_eq!(sensor.for_run(&trained).to_string(), "Pendulum(max_steps=50)/POMDP-FLK(0.5)");
+        let whole: EvalTask = "InvertedPendulum/MDP".parse().unwrap();
+        assert_eq!(whole.for_run(&trained).to_string(), "InvertedPendulum/MDP");
+        let error = "Nope".parse::<EvalTask>().unwrap_err().to_string();
+        assert!(error.contains("neither a task") && error.contains("unknown task `Nope`"), "{error}");
+    }
+
+    #[test]
+    fn summaries_average_the_runs_means() {
+        let evaluation = |seed: u64, mean: f64| Evaluation {
+            run_dir: PathBuf::from(format!("r{seed}")),
+            algorithm: "LSTM-TD3(5)".into(),
+            seed,
+            trained_task: "Pendulum/MDP".into(),
+            trained_history_length: 5,
+            task: "Pendulum/POMDP-FLK(0.2)".into(),
+            history_length: 3,
+            returns: vec![mean],
+            mean,
+            std: 0.0,
+        };
+        let summaries = summarize(&[evaluation(0, -100.0), evaluation(1, -300.0)]);
+        assert_eq!(summaries.len(), 1);
+        assert_eq!((summaries[0].mean, summaries[0].std), (-200.0, 100.0));
+        let csv = evaluations_csv(&[evaluation(0, -100.0)]);
+        assert_eq!(csv.lines().nth(1), Some("r0,LSTM-TD3(5),0,Pendulum/MDP,5,Pendulum/POMDP-FLK(0.2),3,1,-100,0"));
+    }
+}

@@ -1,0 +1,115 @@
+//! `recall eval PATHS... [--task T,...] [--history-length L,...] [--episodes K] [--seed S]
+//! [--json] [--out PREFIX]`: deterministic test episodes of trained agents on other sensor
+//! models (cross-evaluation) and with other history lengths, every run × task × history
+//! length. Combinations an agent cannot run (another observation size, or a history
+//! length for a network without a memory) are skipped with the reason. With `--out` it
+//! writes the evaluations as CSV and draws the paper's Fig. 6 and Fig. 7 from them. The
+//! logic is in `recall_lab::eval`.
+
+use std::path::Path;
+
+use indicatif::{ProgressBar, ProgressStyle};
+use recall_env::TaskId;
+use recall_lab::eval::{EvalTask, Evaluation, TrainedAgent, evaluations_csv, find_trained_runs, summarize};
+use recall_lab::plot::{CrossEvaluation, HistoryEvaluation};
+
+use crate::cli::EvalArgs;
+
+pub fn run(args: EvalArgs) -> anyhow::Result<()> {
+    if args.episodes == 0 {
+        anyhow::bail!("--episodes must be at least 1");
+    }
+    let targets: Vec<EvalTask> = args.tasks.iter().map(|t| t.parse()).collect::<Result<_, _>>()?;
+    let agents: Vec<TrainedAgent> =
+        find_trained_runs(&args.paths)?.iter().map(|p| TrainedAgent::load(p)).collect::<Result<_, _>>()?;
+    let mut jobs: Vec<(&TrainedAgent, TaskId, usize)> = Vec::new();
+    for agent in &agents {
+        let tasks = if targets.is_empty() {
+            vec![agent.config.task.clone()]
+        } else {
+            targets.iter().map(|t| t.for_run(&agent.config.task)).collect()
+        };
+        let lengths =
+            if args.history_lengths.is_empty() { vec![agent.history_length()] } else { args.history_lengths.clone() };
+        for task in tasks {
+            for &length in &lengths {
+                match agent.incompatibility(&task, length) {
+                    Some(reason) => eprintln!("skipped {} on {task} with l = {length}: {reason}", agent.dir.display()),
+                    None => jobs.push((agent, task.clone(), length)),
+                }
+            }
+        }
+    }
+    if jobs.is_empty() {
+        anyhow::bail!("nothing to evaluate: every combination of run, task and history length was skipped");
+    }
+    let bar = ProgressBar::new(jobs.len() as u64).with_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} evaluations").expect("a valid template"),
+    );
+    let mut evaluations = Vec::new();
+    for (agent, task, length) in jobs {
+        evaluations.push(agent.evaluate(&task, length, args.episodes, args.seed)?);
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    if args.json {
+        for evaluation in &evaluations {
+            println!("{}", serde_json::to_string(evaluation)?);
+        }
+    } else {
+        print!("{}", markdown(&evaluations, args.episodes));
+    }
+    if let Some(prefix) = &args.out {
+        write_outputs(&evaluations, prefix)?;
+    }
+    Ok(())
+}
+
+fn markdown(evaluations: &[Evaluation], episodes: usize) -> String {
+    let mut out = format!(
+        "| run | algorithm | trained on | l trained | evaluated on | l evaluated | return (mean ± std over {episodes} episodes) |\n"
+    );
+    out += "| --- | --- | --- | --- | --- | --- | --- |\n";
+    for e in evaluations {
+        out += &format!(
+            "| {} | {} | {} | {} | {} | {} | {:.1} ± {:.1} |\n",
+            e.run_dir.display(),
+            e.algorithm,
+            e.trained_task,
+            e.trained_history_length,
+            e.task,
+            e.history_length,
+            e.mean,
+            e.std
+        );
+    }
+    out
+}
+
+/// `<prefix>.csv`, and the figures that have something to compare.
+fn write_outputs(evaluations: &[Evaluation], prefix: &Path) -> anyhow::Result<()> {
+    let with_suffix = |suffix: &str| {
+        let mut name = prefix.as_os_str().to_os_string();
+        name.push(suffix);
+        std::path::PathBuf::from(name)
+    };
+    if let Some(parent) = prefix.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)?;
+    }
+    let csv = with_suffix(".csv");
+    std::fs::write(&csv, evaluations_csv(evaluations))?;
+    let mut written = vec![csv];
+    let summaries = summarize(evaluations);
+    match CrossEvaluation::new(&summaries) {
+        Some(figure) => written.extend(figure.save(&with_suffix("-sensors"))?),
+        None => eprintln!("no cross-evaluation figure: no run was evaluated on two task versions"),
+    }
+    match HistoryEvaluation::new(&summaries) {
+        Some(figure) => written.extend(figure.save(&with_suffix("-history"))?),
+        None => eprintln!("no history-length figure: no run was evaluated with two history lengths"),
+    }
+    for path in written {
+        eprintln!("wrote {}", path.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,33 @@
+//! `recall table DIRS... [--csv PATH] [--markdown PATH]`: the paper's table of maximum
+//! average test returns (mean ± std over seeds, best per task version in bold) from run
+//! directories. Prints Markdown unless told to write files. The maths is in
+//! `recall_lab::table`.
+
+use recall_lab::runs::read_runs;
+use recall_lab::table::ResultTable;
+
+use crate::cli::TableArgs;
+
+pub fn run(args: TableArgs) -> anyhow::Result<()> {
+    let runs = read_runs(&args.dirs)?;
+    let table = ResultTable::from_runs(&runs)?;
+    for dir in &table.without_test_return {
+        eprintln!("left out {}: no epoch has a test return yet", dir.display());
+    }
+    if table.tasks.is_empty() {
+        anyhow::bail!("none of the {} runs has a test return yet", runs.len());
+    }
+    if let Some(path) = &args.csv {
+        std::fs::write(path, table.csv())?;
+        eprintln!("wrote {}", path.display());
+    }
+    match &args.markdown {
+        Some(path) => {
+            std::fs::write(path, table.markdown())?;
+            eprintln!("wrote {}", path.display());
+        }
+        None if args.csv.is_none() => print!("{}", table.markdown()),
+        None => {}
+    }
+    Ok(())
+}
