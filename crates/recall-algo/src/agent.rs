@@ -88,6 +88,11 @@ impl Agent {
         self.policy.act(obs, hist_obs, hist_act, hist_len, explore)
     }
 
+    /// The acting view of the trained actor, with the exploration rule.
+    pub fn policy(&self) -> &Policy {
+        &self.policy
+    }
+
     /// One gradient update on a batch; the TD3 family updates the actor and the targets every
     /// `policy_delay`-th applied update. A non-finite loss, gradient or new parameter skips
     /// the rest of the update, leaves every network as it was, and is counted.

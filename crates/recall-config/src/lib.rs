@@ -38,6 +38,7 @@ pub struct RunConfig {
     pub network: NetworkConfig,
     pub train: TrainConfig,
     pub replay: ReplayConfig,
+    pub node: NodeConfig,
 }
 
 /// Which update and which networks.
@@ -114,7 +115,11 @@ pub struct NetworkConfig {
 #[serde(rename_all = "lowercase")]
 pub enum Schedule {
     /// Act `update_every` steps, then do as many updates: the paper's sequential algorithm.
+    /// Actors wait for the learner's parameters after every block of steps.
     Sync,
+    /// Actors never wait; the replay server's rate limiter holds the learner to
+    /// `replay.samples_per_insert` samples per inserted transition.
+    Async,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -144,6 +149,27 @@ pub struct TrainConfig {
 pub struct ReplayConfig {
     /// Transitions held; the oldest are overwritten.
     pub capacity: usize,
+    /// Async schedule: batches the learner may sample per inserted transition; 1 is the
+    /// paper's one update per environment step.
+    pub samples_per_insert: f64,
+    /// Async schedule: how many updates the learner may run ahead of that ratio.
+    pub rate_tolerance: usize,
+}
+
+/// How the roles talk over Zenoh.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NodeConfig {
+    /// Rollout workers `recall train` starts (each with its own environment instance).
+    pub actors: usize,
+    /// Transitions an actor sends to the replay server at most per message.
+    pub chunk_size: usize,
+    /// Async schedule: updates between parameter snapshots (sync: every block).
+    pub params_every: usize,
+    /// Batches the learner requests ahead of the one it is working on.
+    pub prefetch: usize,
+    /// An environment that does not answer a step within this time is given up.
+    pub env_timeout_ms: u64,
 }
 
 impl Default for RunConfig {
@@ -156,6 +182,7 @@ impl Default for RunConfig {
             network: NetworkConfig::default(),
             train: TrainConfig::default(),
             replay: ReplayConfig::default(),
+            node: NodeConfig::default(),
         }
     }
 }
@@ -216,7 +243,13 @@ impl Default for TrainConfig {
 
 impl Default for ReplayConfig {
     fn default() -> Self {
-        Self { capacity: 1_000_000 }
+        Self { capacity: 1_000_000, samples_per_insert: 1.0, rate_tolerance: 1_000 }
+    }
+}
+
+impl Default for NodeConfig {
+    fn default() -> Self {
+        Self { actors: 1, chunk_size: 50, params_every: 50, prefetch: 2, env_timeout_ms: 2_000 }
     }
 }
 
@@ -325,6 +358,19 @@ impl RunConfig {
             return Err((
                 "train.update_after",
                 format!("{} is below algo.batch_size {}", t.update_after, a.batch_size),
+            ));
+        }
+        positive("replay.samples_per_insert", self.replay.samples_per_insert)?;
+        let node = &self.node;
+        positive("node.actors", node.actors as f64)?;
+        positive("node.chunk_size", node.chunk_size as f64)?;
+        positive("node.params_every", node.params_every as f64)?;
+        positive("node.prefetch", node.prefetch as f64)?;
+        positive("node.env_timeout_ms", node.env_timeout_ms as f64)?;
+        if t.schedule == Schedule::Sync && node.actors > 1 {
+            return Err((
+                "node.actors",
+                format!("{} actors need train.schedule = \"async\": the sync schedule has one clock", node.actors),
             ));
         }
         if self.replay.capacity < a.batch_size {

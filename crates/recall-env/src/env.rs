@@ -70,6 +70,10 @@ pub enum EnvError {
     NonFiniteState { task: String, what: &'static str },
     #[error("step called on `{task}` before reset or after the episode ended")]
     NotRunning { task: String },
+    #[error("the remote environment `{env}` did not answer within {waited_ms} ms")]
+    Unanswered { env: String, waited_ms: u64 },
+    #[error("the remote environment `{env}` refused the command: {reason}")]
+    Refused { env: String, reason: String },
 }
 
 /// A task, possibly behind sensor models. Implementations are deterministic given the

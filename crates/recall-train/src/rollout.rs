@@ -5,7 +5,7 @@
 
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
-use recall_algo::{Agent, AlgoError};
+use recall_algo::{AlgoError, Policy};
 use recall_env::{Env, EnvError, TaskSpec};
 use recall_replay::History;
 
@@ -27,9 +27,9 @@ pub enum Acting<'a> {
     /// Uniform in the action bounds (the start steps).
     Uniform(&'a mut ChaCha8Rng),
     /// The policy with exploration noise (TD3 family) or sampling (SAC).
-    Explore(&'a Agent, &'a mut ChaCha8Rng),
+    Explore(&'a Policy, &'a mut ChaCha8Rng),
     /// The deterministic policy, as in test episodes.
-    Deterministic(&'a Agent),
+    Deterministic(&'a Policy),
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -96,8 +96,8 @@ impl EpisodeRunner {
                 let b = &self.spec.action_bounds;
                 (0..self.spec.act_dim).map(|i| rng.random_range(b.low[i]..=b.high[i])).collect()
             }
-            Acting::Explore(agent, rng) => self.policy_action(agent, Some(rng))?,
-            Acting::Deterministic(agent) => self.policy_action(agent, None)?,
+            Acting::Explore(policy, rng) => self.policy_action(policy, Some(rng))?,
+            Acting::Deterministic(policy) => self.policy_action(policy, None)?,
         };
         let mut next_obs = vec![0.0; self.spec.obs_dim];
         let outcome = self.env.step(&act, &mut next_obs)?;
@@ -118,16 +118,16 @@ impl EpisodeRunner {
         Ok(record)
     }
 
-    fn policy_action(&mut self, agent: &Agent, rng: Option<&mut ChaCha8Rng>) -> Result<Vec<f32>, AlgoError> {
+    fn policy_action(&mut self, policy: &Policy, rng: Option<&mut ChaCha8Rng>) -> Result<Vec<f32>, AlgoError> {
         let len = self.history.write_into(&mut self.hist_obs, &mut self.hist_act).expect("sized for this task");
-        agent.act(&self.obs, &self.hist_obs, &self.hist_act, len, rng)
+        policy.act(&self.obs, &self.hist_obs, &self.hist_act, len, rng)
     }
 
     /// Runs one deterministic episode from `seed` and returns its return and length.
-    pub fn test_episode(&mut self, agent: &Agent, seed: u64) -> Result<(f64, usize), RolloutError> {
+    pub fn test_episode(&mut self, policy: &Policy, seed: u64) -> Result<(f64, usize), RolloutError> {
         self.reset(u64::MAX, seed)?;
         loop {
-            let record = self.step(Acting::Deterministic(agent))?;
+            let record = self.step(Acting::Deterministic(policy))?;
             if record.terminated || record.truncated {
                 return Ok((self.episode_return, self.episode_len));
             }

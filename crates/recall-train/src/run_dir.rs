@@ -47,6 +47,11 @@ impl RunDir {
         self.metrics.flush()
     }
 
+    /// Appends one JSON object to `metrics.jsonl`.
+    pub fn log(&mut self, value: &serde_json::Value) -> std::io::Result<()> {
+        writeln!(self.metrics, "{value}")
+    }
+
     pub fn episode(&mut self, total_steps: usize, ret: f64, len: usize) -> std::io::Result<()> {
         writeln!(self.metrics, "{}", json!({ "kind": "episode", "step": total_steps, "return": ret, "length": len }))
     }

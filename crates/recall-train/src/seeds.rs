@@ -34,6 +34,12 @@ impl Seeds {
         Self { run }
     }
 
+    /// The streams of rollout worker `index`: worker 0 has the run's own, so a run with one
+    /// actor draws exactly what the single-process trainer draws.
+    pub fn worker(&self, index: u64) -> Seeds {
+        if index == 0 { *self } else { Seeds::new(mix(self.run ^ mix(0x5EED_0000 + index))) }
+    }
+
     pub fn rng(&self, stream: Stream) -> ChaCha8Rng {
         ChaCha8Rng::seed_from_u64(mix(self.run ^ mix(stream as u64)))
     }

@@ -117,7 +117,7 @@ impl Trainer {
             let acting = if step < t.start_steps {
                 Acting::Uniform(&mut self.acting_rng)
             } else {
-                Acting::Explore(&self.agent, &mut self.acting_rng)
+                Acting::Explore(self.agent.policy(), &mut self.acting_rng)
             };
             let record = match self.train_env.step(acting) {
                 Ok(record) => Some(record),
@@ -179,8 +179,9 @@ impl Trainer {
             if (step + 1) % t.steps_per_epoch == 0 || step + 1 == t.total_steps {
                 let epoch = (step + 1).div_ceil(t.steps_per_epoch);
                 for i in 0..t.test_episodes {
-                    let (ret, len) =
-                        self.test_env.test_episode(&self.agent, self.seeds.episode(Stream::TestEpisodes, i as u64))?;
+                    let (ret, len) = self
+                        .test_env
+                        .test_episode(self.agent.policy(), self.seeds.episode(Stream::TestEpisodes, i as u64))?;
                     stats.test_episode(ret, len);
                 }
                 let record = stats.finish(epoch, step + 1, self.agent.updates(), started.elapsed().as_secs_f64());

@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use clap::{Parser, Subcommand};
+use recall_node::Connection;
 
 use crate::commands;
 
@@ -32,6 +33,80 @@ pub enum Command {
     Plot(PlotArgs),
     /// Test trained agents on other sensor models and history lengths (cross-evaluation).
     Eval(EvalArgs),
+    /// Run a Zenoh router for roles in separate processes to meet at.
+    Router {
+        #[command(flatten)]
+        connection: Connection,
+    },
+    /// Run one role of a run in this process (`recall env serve` is the simulator-env role).
+    #[command(flatten)]
+    Role(RoleCommand),
+    /// Print a run's metrics live (`recall/<run>/metrics/**`) until its learner finishes.
+    Watch {
+        /// The run name (its key prefix `recall/<run>/`).
+        #[arg(long)]
+        run: String,
+        /// Print the raw JSON of each metric.
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        connection: Connection,
+    },
+}
+
+/// The roles, one per process.
+#[derive(Debug, Subcommand)]
+pub enum RoleCommand {
+    /// Rollout worker: claim an instance, act, send transitions to the replay server.
+    Actor {
+        #[command(flatten)]
+        args: RoleArgs,
+        /// Worker index: its id is `actor<index>` and its random streams derive from it.
+        #[arg(long, default_value_t = 0)]
+        index: u64,
+    },
+    /// Replay server: store transitions, answer sample requests under the rate limiter.
+    Replay {
+        #[command(flatten)]
+        args: RoleArgs,
+        #[arg(long, default_value = "replay0")]
+        id: String,
+    },
+    /// Learner: update the networks, publish parameters, record the run directory.
+    Learner {
+        #[command(flatten)]
+        args: RoleArgs,
+        #[arg(long, default_value = "learner0")]
+        id: String,
+        /// Where the run directory (named after the run) is created.
+        #[arg(long, default_value = "runs")]
+        runs_dir: PathBuf,
+        /// Continue from the run directory's checkpoint if there is one.
+        #[arg(long)]
+        resume: bool,
+    },
+    /// Evaluator: deterministic test episodes at the end of every epoch.
+    Evaluator {
+        #[command(flatten)]
+        args: RoleArgs,
+        #[arg(long, default_value = "evaluator0")]
+        id: String,
+    },
+}
+
+/// What every role process takes: the run config, the run name, the connection.
+#[derive(Debug, clap::Args)]
+pub struct RoleArgs {
+    /// The run's TOML config; give every role of a run the same one.
+    pub config: Option<PathBuf>,
+    /// Override one config key; may be repeated.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub overrides: Vec<String>,
+    /// The run name, the key prefix `recall/<run>/` (default: exp_name).
+    #[arg(long)]
+    pub run: Option<String>,
+    #[command(flatten)]
+    pub connection: Connection,
 }
 
 #[derive(Debug, clap::Args)]
@@ -130,10 +205,24 @@ pub struct TrainArgs {
     /// No progress bar (logs instead), as in CI.
     #[arg(long)]
     pub quiet: bool,
+    /// Also listen on this Zenoh endpoint (e.g. `tcp/0.0.0.0:7447`) so others can watch
+    /// the run's metrics; may be repeated.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
 }
 
 #[derive(Debug, Subcommand)]
 pub enum EnvCommand {
+    /// The simulator-env role: serve instances of the run's task to actors over Zenoh.
+    Serve {
+        #[command(flatten)]
+        args: RoleArgs,
+        /// This server's id (instances are `<id>_<i>`).
+        #[arg(long, default_value = "env0")]
+        id: String,
+        #[arg(long, default_value_t = 1)]
+        instances: usize,
+    },
     /// Every task with its spec.
     List {
         /// One JSON object per task instead of a table.
@@ -155,9 +244,24 @@ pub enum EnvCommand {
     },
 }
 
+impl Cli {
+    /// Role processes log what they do; `train` keeps its progress bar clean.
+    pub fn default_log_filter(&self) -> &'static str {
+        match self.command {
+            Command::Router { .. } | Command::Role(_) | Command::Env(EnvCommand::Serve { .. }) => {
+                "recall=info,recall_node=info,warn"
+            }
+            _ => "recall=info,warn",
+        }
+    }
+}
+
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Train(args) => commands::train::run(args),
+        Command::Router { connection } => commands::roles::router(&connection),
+        Command::Role(role) => commands::roles::run(role),
+        Command::Watch { run, json, connection } => commands::watch::run(&run, &connection, json),
         Command::Experiment(args) => commands::experiment::run(args),
         Command::Table(args) => commands::table::run(args),
         Command::Plot(args) => commands::plot::run(args),
@@ -166,6 +270,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             commands::bench::learner_case(&case, seconds)
         }
         Command::Bench(BenchCommand::Learner { seconds, case: None }) => commands::bench::learner(seconds),
+        Command::Env(EnvCommand::Serve { args, id, instances }) => commands::roles::serve_env(&args, &id, instances),
         Command::Env(EnvCommand::List { json }) => commands::env::list(json),
         Command::Env(EnvCommand::Rollout { task, seed, actions, max_steps }) => {
             commands::env::rollout(&task, seed, actions.as_deref(), max_steps)

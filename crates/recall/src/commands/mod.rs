@@ -5,5 +5,8 @@ pub mod env;
 pub mod eval;
 pub mod experiment;
 pub mod plot;
+pub mod roles;
+pub mod shutdown;
 pub mod table;
 pub mod train;
+pub mod watch;

@@ -1,15 +1,19 @@
-//! `recall train [CONFIG] [--set key=value ...]`: one run with the paper's sequential
-//! schedule, a progress bar, and a run directory under `runs/`. With no config it runs
-//! the built-in default (`configs/default.toml`): LSTM-TD3(5) on Pendulum/POMDP-FLK(0.2).
+//! `recall train [CONFIG] [--set key=value ...]`: one run with every role (env, actors,
+//! replay, learner, evaluator) as a thread on one in-process Zenoh session, a progress
+//! bar, and a run directory under `runs/`. With no config it runs the built-in default
+//! (`configs/default.toml`): LSTM-TD3(5) on Pendulum/POMDP-FLK(0.2).
 
 use std::time::Duration;
 
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use recall_config::RunConfig;
-use recall_train::{EpochRecord, Observer, Progress, RunDir, Trainer};
+use recall_node::StopSignal;
+use recall_node::all_in_one::{self, Embedded};
+use recall_train::{EpochRecord, Observer, Progress, RunDir};
 
 use crate::cli::TrainArgs;
+use crate::commands::shutdown;
 
 /// The README's default run, compiled in so `recall train` works from anywhere.
 const DEFAULT_CONFIG: &str = include_str!("../../../../configs/default.toml");
@@ -32,11 +36,17 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         config.train.total_steps,
         path.display()
     );
-    let mut trainer = Trainer::new(config.clone(), Some(run_dir))?;
+    if !args.listen.is_empty() {
+        eprintln!("listening on {} for subscribers to recall/{name}/metrics/**", args.listen.join(", "));
+    }
+    let embedded = Embedded { run: key_safe(&name), listen: args.listen.clone() };
+    let stop = StopSignal::default();
+    shutdown::on_ctrl_c(stop.clone());
+    let total = config.train.total_steps;
     let records = if args.quiet {
-        trainer.run(&mut QuietLog)?
+        all_in_one::train(config, &embedded, Some(run_dir), stop, &mut QuietLog)?
     } else {
-        trainer.run(&mut ProgressDisplay::new(config.train.total_steps))?
+        all_in_one::train(config, &embedded, Some(run_dir), stop, &mut ProgressDisplay::new(total))?
     };
     let best = records.iter().filter_map(EpochRecord::average_test_return).fold(f64::NEG_INFINITY, f64::max);
     let last = records.last().and_then(EpochRecord::average_test_return).unwrap_or(f64::NAN);
@@ -53,15 +63,15 @@ fn limit_tensor_threads(threads: usize) {
     unsafe { std::env::set_var("RAYON_NUM_THREADS", threads.to_string()) };
 }
 
-/// `<exp_name>_<task>_s<seed>`, with the task name made safe for a path.
-fn default_run_name(config: &RunConfig) -> String {
-    let task: String = config
-        .task
-        .to_string()
-        .chars()
-        .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '.' { c } else { '_' })
-        .collect();
-    format!("{}_{}_s{}", config.exp_name, task.trim_end_matches('_'), config.seed)
+/// `<exp_name>_<task>_s<seed>`, with the task name made safe for a path and a Zenoh key.
+pub fn default_run_name(config: &RunConfig) -> String {
+    let task = key_safe(&config.task.to_string());
+    format!("{}_{}_s{}", key_safe(&config.exp_name), task.trim_end_matches('_'), config.seed)
+}
+
+/// `name` with every character a Zenoh key chunk or a path could trip on made `_`.
+pub fn key_safe(name: &str) -> String {
+    name.chars().map(|c| if c.is_ascii_alphanumeric() || "-_.".contains(c) { c } else { '_' }).collect()
 }
 
 fn epoch_line(record: &EpochRecord) -> String {
@@ -78,7 +88,7 @@ fn epoch_line(record: &EpochRecord) -> String {
     )
 }
 
-struct QuietLog;
+pub struct QuietLog;
 
 impl Observer for QuietLog {
     fn epoch(&mut self, record: &EpochRecord) {

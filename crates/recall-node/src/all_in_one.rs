@@ -1,0 +1,101 @@
+//! `recall train`: every role as a thread of one process on one Zenoh session (local
+//! delivery; nothing leaves the process unless `--listen` is given). The roles are the
+//! same code as in separate processes. This thread records the run, and stops every
+//! role when the last epoch is written or one of them fails.
+
+use std::thread::{Scope, ScopedJoinHandle};
+use std::time::Duration;
+
+use anyhow::Context;
+use recall_config::RunConfig;
+use recall_train::{EpochRecord, Observer, RunDir};
+use tracing::{error, info};
+use zenoh::Wait;
+
+use crate::connection::{Connection, Mode};
+use crate::wire::{Role, RunContext, StopSignal, zenoh_error};
+use crate::{actor, env_server, evaluator, learner, recorder, replay};
+
+/// Where the embedded run listens for outside subscribers (none by default).
+pub struct Embedded {
+    pub run: String,
+    pub listen: Vec<String>,
+}
+
+pub fn train(
+    config: RunConfig,
+    embedded: &Embedded,
+    mut run_dir: Option<RunDir>,
+    stop: StopSignal,
+    observer: &mut dyn Observer,
+) -> anyhow::Result<Vec<EpochRecord>> {
+    let session = Connection::embedded(embedded.listen.clone()).open(Mode::Peer)?;
+    let context = RunContext::new(session, &embedded.run, config, stop)?;
+    let checkpoint = run_dir.as_ref().map(RunDir::checkpoint_path);
+    let actors = context.config.node.actors as u64;
+    let result = std::thread::scope(|scope| {
+        let c = &context;
+        let mut roles = vec![
+            spawn(scope, c, "env".into(), move || env_server::run(c, "env0", actors as usize)),
+            spawn(scope, c, "replay".into(), move || replay::run(c, "replay0")),
+            spawn(scope, c, "learner".into(), move || learner::run(c, "learner0", checkpoint, false)),
+            spawn(scope, c, "evaluator".into(), move || evaluator::run(c, "evaluator0")),
+        ];
+        wait_until_alive(c, &[Role::Env, Role::Replay, Role::Learner, Role::Evaluator]);
+        for index in 0..actors {
+            roles.push(spawn(scope, c, format!("actor{index}"), move || actor::run(c, index)));
+        }
+        let records = recorder::record(c, run_dir.as_mut(), observer);
+        let _ = c.broadcast_stop("the run is over");
+        c.stop.stop();
+        let failures: Vec<anyhow::Error> =
+            roles.into_iter().filter_map(|role| role.join().expect("a role thread panicked").err()).collect();
+        match failures.into_iter().next() {
+            Some(failure) => Err(failure),
+            None => records,
+        }
+    });
+    context.session.close().wait().map_err(zenoh_error)?;
+    result
+}
+
+/// Runs one role on its own thread; a failing role stops the whole run.
+fn spawn<'scope, 'env>(
+    scope: &'scope Scope<'scope, 'env>,
+    context: &'env RunContext,
+    name: String,
+    role: impl FnOnce() -> anyhow::Result<()> + Send + 'scope,
+) -> ScopedJoinHandle<'scope, anyhow::Result<()>> {
+    std::thread::Builder::new()
+        .name(name.clone())
+        .spawn_scoped(scope, move || {
+            let result = role();
+            if let Err(error) = &result {
+                error!(role = name, "{error:#}");
+                context.stop.stop();
+            }
+            result.with_context(|| format!("the {name} role failed"))
+        })
+        .expect("spawning a role thread")
+}
+
+/// Blocks until every role in `roles` has declared its liveliness token (or the run stops).
+fn wait_until_alive(context: &RunContext, roles: &[Role]) {
+    for role in roles {
+        let key = context.keys.all_alive(role.as_str());
+        while !context.stop.is_stopped() {
+            let alive = context
+                .session
+                .liveliness()
+                .get(&key)
+                .timeout(Duration::from_secs(1))
+                .wait()
+                .is_ok_and(|replies| replies.recv().is_ok_and(|r| r.result().is_ok()));
+            if alive {
+                info!(role = role.as_str(), "up");
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+}

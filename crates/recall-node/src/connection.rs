@@ -1,0 +1,117 @@
+//! The connection flags every role takes (`--mode`, `--connect`, `--listen`,
+//! `--zenoh-config`, `--cfg KEY:JSON5`), and the Zenoh config they make.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Mode {
+    Peer,
+    Client,
+    Router,
+}
+
+impl Mode {
+    fn as_str(self) -> &'static str {
+        match self {
+            Mode::Peer => "peer",
+            Mode::Client => "client",
+            Mode::Router => "router",
+        }
+    }
+}
+
+/// How a process joins the Zenoh network.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct Connection {
+    /// Zenoh mode (default: peer; `recall router` is a router).
+    #[arg(long, value_enum)]
+    pub mode: Option<Mode>,
+    /// Endpoint to connect to, e.g. `tcp/127.0.0.1:7447`; may be repeated.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// Endpoint to listen on, e.g. `tcp/0.0.0.0:7447`; may be repeated.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// A Zenoh JSON5 config file to start from.
+    #[arg(long, value_name = "FILE")]
+    pub zenoh_config: Option<PathBuf>,
+    /// Set one Zenoh config key, e.g. `--cfg 'scouting/multicast/enabled:false'`; may be repeated.
+    #[arg(long = "cfg", value_name = "KEY:JSON5")]
+    pub cfg: Vec<String>,
+    /// Find peers by UDP multicast (Zenoh's default for peers); off unless asked for, so
+    /// runs on one machine do not meet by accident.
+    #[arg(long)]
+    pub multicast_scouting: bool,
+}
+
+impl Connection {
+    /// The embedded all-in-one: a peer that neither scouts nor listens unless told to.
+    pub fn embedded(listen: Vec<String>) -> Self {
+        Self { mode: Some(Mode::Peer), listen, ..Self::default() }
+    }
+
+    pub fn zenoh_config(&self, default_mode: Mode) -> anyhow::Result<zenoh::Config> {
+        let mut config = match &self.zenoh_config {
+            Some(path) => zenoh::Config::from_file(path)
+                .map_err(|e| anyhow::anyhow!("{e}"))
+                .with_context(|| format!("reading the Zenoh config {}", path.display()))?,
+            None => zenoh::Config::default(),
+        };
+        let insert = |config: &mut zenoh::Config, key: &str, value: String, flag: &str| {
+            config
+                .insert_json5(key, &value)
+                .map_err(|e| anyhow::anyhow!("{flag}: Zenoh refused `{key}` = {value}: {e}"))
+        };
+        let mode = self.mode.unwrap_or(default_mode);
+        insert(&mut config, "mode", format!("\"{}\"", mode.as_str()), "--mode")?;
+        insert(&mut config, "connect/endpoints", serde_json::to_string(&self.connect)?, "--connect")?;
+        if !self.listen.is_empty() || mode != Mode::Router {
+            insert(&mut config, "listen/endpoints", serde_json::to_string(&self.listen)?, "--listen")?;
+        }
+        let multicast = self.multicast_scouting || (mode == Mode::Router && self.zenoh_config.is_none());
+        insert(&mut config, "scouting/multicast/enabled", multicast.to_string(), "--multicast-scouting")?;
+        for item in &self.cfg {
+            let Some((key, value)) = item.split_once(':') else {
+                bail!("--cfg `{item}` must look like KEY:JSON5, e.g. scouting/multicast/enabled:false");
+            };
+            insert(&mut config, key, value.to_string(), "--cfg")?;
+        }
+        Ok(config)
+    }
+
+    pub fn open(&self, default_mode: Mode) -> anyhow::Result<zenoh::Session> {
+        use zenoh::Wait;
+        let config = self.zenoh_config(default_mode)?;
+        zenoh::open(config).wait().map_err(|e| anyhow::anyhow!("opening the Zenoh session: {e}"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn flags_land_in_the_zenoh_config() {
+        let connection = Connection {
+            mode: Some(Mode::Client),
+            connect: vec!["tcp/127.0.0.1:7447".into()],
+            cfg: vec!["timestamping/enabled:false".into()],
+            ..Connection::default()
+        };
+        let config = connection.zenoh_config(Mode::Peer).unwrap();
+        assert_eq!(config.get_json("mode").unwrap(), "\"client\"");
+        assert_eq!(config.get_json("connect/endpoints").unwrap(), "[\"tcp/127.0.0.1:7447\"]");
+        assert_eq!(config.get_json("scouting/multicast/enabled").unwrap(), "false");
+    }
+
+    #[test]
+    fn bad_passthrough_names_the_flag() {
+        let connection = Connection { cfg: vec!["no-colon".into()], ..Connection::default() };
+        let error = connection.zenoh_config(Mode::Peer).unwrap_err().to_string();
+        assert!(error.contains("--cfg `no-colon`"), "{error}");
+        let connection = Connection { cfg: vec!["nonsense/key:1".into()], ..Connection::default() };
+        assert!(connection.zenoh_config(Mode::Peer).unwrap_err().to_string().contains("--cfg"));
+    }
+}

@@ -1,0 +1,128 @@
+//! The evaluator: an actor in test mode on its own environment instance. At the end of
+//! every epoch (the replay server's `epoch` metric) it runs the run's deterministic test
+//! episodes with the parameters that epoch ended with, and publishes the returns.
+//!
+//! Under the sync schedule "the parameters the epoch ended with" are exactly the
+//! trainer's: the first version holding the updates the sequential loop had done.
+
+use std::collections::{BTreeMap, VecDeque};
+use std::sync::Arc;
+use std::sync::mpsc::channel;
+use std::time::Duration;
+
+use recall_algo::Policy;
+use recall_env::build;
+use recall_proto::{Metric, MetricBody, ParamSnapshot};
+use recall_train::EpisodeRunner;
+use recall_train::seeds::{Seeds, Stream};
+use tracing::info;
+use zenoh::Wait;
+
+use crate::params::ParamsFeed;
+use crate::wire::{MetricsOut, Rejections, Role, RunContext, zenoh_error};
+
+/// Snapshots kept for epochs still to be tested.
+const KEPT_VERSIONS: usize = 64;
+
+/// An epoch to test: which parameters are good enough for it.
+struct Due {
+    epoch: u64,
+    env_steps: u64,
+    params_version: u64,
+    min_updates: u64,
+    last: bool,
+}
+
+pub fn run(context: &RunContext, id: &str) -> anyhow::Result<()> {
+    let config = &context.config;
+    let rejections = Arc::new(Rejections::default());
+    let params = ParamsFeed::subscribe(context, rejections.clone())?;
+    let (markers, inbox) = channel();
+    let marker_rejections = rejections.clone();
+    let _epochs = context
+        .session
+        .declare_subscriber(context.keys.metrics(Role::Replay.as_str(), "*"))
+        .callback(move |sample| match Metric::from_json(&sample.payload().to_bytes()) {
+            Ok(Metric {
+                body: MetricBody::Epoch { epoch, env_steps, params_version, min_updates, last, .. }, ..
+            }) => {
+                let _ = markers.send(Due { epoch, env_steps, params_version, min_updates, last });
+            }
+            Ok(_) => {}
+            Err(error) => marker_rejections.reject("metrics/replay", &error),
+        })
+        .wait()
+        .map_err(zenoh_error)?;
+    let _alive = context
+        .session
+        .liveliness()
+        .declare_token(context.keys.alive(Role::Evaluator.as_str(), id))
+        .wait()
+        .map_err(zenoh_error)?;
+    let env = build(&config.task);
+    let spec = env.spec().clone();
+    let mut runner = EpisodeRunner::new(env, config.algo.history_length_used(), config.train.max_episode_steps);
+    let seeds = Seeds::new(config.seed);
+    let metrics = MetricsOut::new(context, Role::Evaluator, id);
+    let mut versions: BTreeMap<u64, ParamSnapshot> = BTreeMap::new();
+    let mut queue: VecDeque<Due> = VecDeque::new();
+    if let Some(latest) = params.request_latest(context) {
+        versions.insert(latest.version, latest);
+    }
+    info!(id, "evaluator up");
+    while !context.stop.is_stopped() {
+        for snapshot in params.drain() {
+            versions.insert(snapshot.version, snapshot);
+        }
+        while versions.len() > KEPT_VERSIONS {
+            versions.pop_first();
+        }
+        queue.extend(inbox.try_iter());
+        let Some(due) = queue.front() else {
+            if let Some(snapshot) = params.next(Duration::from_millis(50)) {
+                versions.insert(snapshot.version, snapshot);
+            }
+            continue;
+        };
+        let Some(snapshot) =
+            versions.range(due.params_version..).map(|(_, s)| s).find(|s| s.updates >= due.min_updates)
+        else {
+            if let Some(snapshot) = params.next(Duration::from_millis(50)) {
+                versions.insert(snapshot.version, snapshot);
+            }
+            continue;
+        };
+        let policy =
+            match Policy::from_snapshot(config, spec.obs_dim, spec.act_dim, &spec.action_bounds, &snapshot.safetensors)
+            {
+                Ok(policy) => policy,
+                Err(error) => {
+                    rejections.reject("params/actor", &error);
+                    versions.remove(&snapshot.version.clone());
+                    continue;
+                }
+            };
+        let (version, updates) = (snapshot.version, snapshot.updates);
+        let (mut returns, mut lengths) = (Vec::new(), Vec::new());
+        for i in 0..config.train.test_episodes {
+            let (ret, len) = runner.test_episode(&policy, seeds.episode(Stream::TestEpisodes, i as u64))?;
+            returns.push(ret);
+            lengths.push(len as u32);
+        }
+        let due = queue.pop_front().expect("looked at above");
+        info!(epoch = due.epoch, version, mean = returns.iter().sum::<f64>() / returns.len().max(1) as f64, "tested");
+        metrics.publish(MetricBody::Test {
+            epoch: due.epoch,
+            env_steps: due.env_steps,
+            params_version: version,
+            updates,
+            returns,
+            lengths,
+            last: due.last,
+        });
+        if due.last {
+            break;
+        }
+    }
+    Ok(())
+}

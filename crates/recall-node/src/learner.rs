@@ -1,0 +1,324 @@
+//! The learner role: pulls batches from the replay server through a prefetching thread
+//! (so it rarely waits on the network), runs the algorithm's updates, publishes actor
+//! parameter snapshots (every block under the sync schedule, every `node.params_every`
+//! updates under async), answers late joiners on `params/latest`, checkpoints, and
+//! publishes its metrics. It stops when the replay server says the budget is done.
+
+use std::path::PathBuf;
+use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, sync_channel};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use recall_algo::{Agent, UpdateReport};
+use recall_config::Schedule;
+use recall_env::build;
+use recall_proto::{BatchMsg, MetricBody, ParamSnapshot, SampleReply, SampleRequest, UpdateMetrics, encode};
+use recall_replay::Batch;
+use tracing::{info, warn};
+use zenoh::Wait;
+
+use crate::schedule::RateLimiter;
+use crate::wire::{MetricsOut, Rejections, Role, RunContext, zenoh_error};
+
+/// What the prefetching thread hands over.
+enum Fetched {
+    Batch(Box<BatchMsg>),
+    Finished { inserted: u64 },
+}
+
+pub fn run(context: &RunContext, id: &str, checkpoint: Option<PathBuf>, resume: bool) -> anyhow::Result<()> {
+    let config = &context.config;
+    let spec = build(&config.task).spec().clone();
+    let mut agent = Agent::new(config, spec.obs_dim, spec.act_dim, &spec.action_bounds)?;
+    if let Some(path) = checkpoint.as_ref().filter(|p| resume && p.exists()) {
+        agent.load_checkpoint(path).with_context(|| format!("resuming from {}", path.display()))?;
+        info!(updates = agent.updates(), path = %path.display(), "resumed from a checkpoint");
+    }
+    let latest = Arc::new(Mutex::new(Vec::new()));
+    let answers = latest.clone();
+    let _latest = context
+        .session
+        .declare_queryable(context.keys.params_latest())
+        .callback(move |query| {
+            let bytes = answers.lock().expect("never poisoned").clone();
+            if !bytes.is_empty() {
+                let _ = query.reply(query.key_expr().clone(), bytes).wait();
+            }
+        })
+        .wait()
+        .map_err(zenoh_error)?;
+    let rejections = Arc::new(Rejections::default());
+    let (batches, inbox) = sync_channel(config.node.prefetch);
+    let fetcher = {
+        let (context, rejections) = (context.clone(), rejections.clone());
+        std::thread::Builder::new().name("prefetch".into()).spawn(move || prefetch(&context, &rejections, &batches))?
+    };
+    let mut learner = Learner {
+        context,
+        metrics: MetricsOut::new(context, Role::Learner, id),
+        limiter: RateLimiter::new(config),
+        // Versions keep rising across a restart, so actors take the resumed learner's.
+        version: agent.updates(),
+        batches: agent.updates(),
+        agent,
+        latest,
+        checkpoint,
+        rejections,
+        pending: Vec::new(),
+        pending_epoch: 0,
+        published_updates: None,
+    };
+    learner.publish_params()?;
+    let _alive = context
+        .session
+        .liveliness()
+        .declare_token(context.keys.alive(Role::Learner.as_str(), id))
+        .wait()
+        .map_err(zenoh_error)?;
+    info!(id, "learner up");
+    let result = learner.train(&inbox);
+    if result.is_err() {
+        context.stop.stop();
+    }
+    drop(inbox);
+    let _ = fetcher.join();
+    result
+}
+
+struct Learner<'a> {
+    context: &'a RunContext,
+    metrics: MetricsOut,
+    limiter: RateLimiter,
+    agent: Agent,
+    version: u64,
+    /// Batches consumed, skipped updates included: what the rate limiter counts.
+    batches: u64,
+    /// The newest snapshot, encoded, for `params/latest`.
+    latest: Arc<Mutex<Vec<u8>>>,
+    checkpoint: Option<PathBuf>,
+    rejections: Arc<Rejections>,
+    /// Reports not yet published, all of epoch `pending_epoch`.
+    pending: Vec<UpdateMetrics>,
+    pending_epoch: u64,
+    published_updates: Option<u64>,
+}
+
+impl Learner<'_> {
+    fn train(&mut self, inbox: &Receiver<Fetched>) -> anyhow::Result<()> {
+        let config = &self.context.config;
+        let publish_every = match config.train.schedule {
+            Schedule::Sync => config.train.update_every,
+            Schedule::Async => config.node.params_every,
+        } as u64;
+        let l = config.algo.history_length_used();
+        let spec = build(&config.task).spec().clone();
+        let mut batch = Batch::new(config.algo.batch_size, l, spec.obs_dim, spec.act_dim);
+        let (mut waited, mut window) = (Duration::ZERO, Instant::now());
+        let started = Instant::now();
+        let started_batches = self.batches;
+        loop {
+            let wait_start = Instant::now();
+            let fetched = inbox.recv_timeout(Duration::from_millis(200));
+            waited += wait_start.elapsed();
+            match fetched {
+                Ok(Fetched::Batch(message)) => {
+                    let epoch = self.limiter.epoch_of(message.inserted);
+                    fill_batch(&mut batch, *message)?;
+                    let report = self.agent.update(&batch)?;
+                    if epoch != self.pending_epoch {
+                        self.flush_reports();
+                        self.checkpoint_at_epoch_end(self.pending_epoch)?;
+                        self.pending_epoch = epoch;
+                    }
+                    self.pending.push(update_metrics(&report));
+                    self.batches += 1;
+                    if self.batches.is_multiple_of(publish_every) {
+                        self.publish_params()?;
+                    }
+                }
+                Ok(Fetched::Finished { inserted }) => {
+                    self.publish_params()?;
+                    self.save_checkpoint()?;
+                    info!(updates = self.batches, inserted, "learner finished");
+                    return Ok(());
+                }
+                Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => return Ok(()),
+            }
+            if self.context.stop.is_stopped() {
+                self.save_checkpoint()?;
+                return Ok(());
+            }
+            if window.elapsed() >= Duration::from_secs(1) {
+                let seconds = window.elapsed().as_secs_f64();
+                self.metrics.publish(MetricBody::Learner {
+                    updates: self.batches,
+                    updates_per_sec: (self.batches - started_batches) as f64 / started.elapsed().as_secs_f64(),
+                    wait_share: waited.as_secs_f64() / seconds,
+                    params_version: self.version,
+                    skipped_non_finite: self.agent.skipped_non_finite(),
+                    rejected: self.rejections.count(),
+                });
+                (waited, window) = (Duration::ZERO, Instant::now());
+            }
+        }
+    }
+
+    /// Update reports go out before the parameters they led to, so whoever records the run
+    /// has them when a test of those parameters arrives.
+    fn flush_reports(&mut self) {
+        if self.pending.is_empty() {
+            return;
+        }
+        let reports = std::mem::take(&mut self.pending);
+        self.metrics.publish(MetricBody::Updates { epoch: self.pending_epoch, updates: self.batches, reports });
+    }
+
+    fn publish_params(&mut self) -> anyhow::Result<()> {
+        self.flush_reports();
+        let updates = self.batches;
+        if self.published_updates == Some(updates) {
+            return Ok(());
+        }
+        if self.published_updates.is_some() {
+            self.version += 1;
+        }
+        let snapshot = ParamSnapshot { version: self.version, updates, safetensors: self.agent.actor_snapshot() };
+        let bytes = encode(&snapshot);
+        self.context.session.put(self.context.keys.params(), bytes.clone()).wait().map_err(zenoh_error)?;
+        *self.latest.lock().expect("never poisoned") = bytes;
+        self.published_updates = Some(updates);
+        Ok(())
+    }
+
+    fn checkpoint_at_epoch_end(&self, epoch: u64) -> anyhow::Result<()> {
+        let every = self.context.config.train.checkpoint_every as u64;
+        if epoch > 0 && every > 0 && epoch.is_multiple_of(every) { self.save_checkpoint() } else { Ok(()) }
+    }
+
+    fn save_checkpoint(&self) -> anyhow::Result<()> {
+        if let Some(path) = &self.checkpoint {
+            self.agent.save_checkpoint(path).with_context(|| format!("writing the checkpoint {}", path.display()))?;
+        }
+        Ok(())
+    }
+}
+
+/// Keeps up to `node.prefetch` batches waiting; asks again after a "not yet".
+fn prefetch(context: &RunContext, rejections: &Rejections, batches: &SyncSender<Fetched>) {
+    let config = &context.config;
+    let request = encode(&SampleRequest {
+        batch_size: config.algo.batch_size as u32,
+        history_length: config.algo.history_length_used() as u32,
+    });
+    let mut backoff = Duration::from_millis(1);
+    while !context.stop.is_stopped() {
+        let replies = match context
+            .session
+            .get(context.keys.replay_sample())
+            .payload(request.clone())
+            .timeout(Duration::from_secs(5))
+            .wait()
+        {
+            Ok(replies) => replies,
+            Err(error) => {
+                warn!(%error, "sample request failed");
+                context.wait(Duration::from_millis(100));
+                continue;
+            }
+        };
+        let mut answered = false;
+        while let Ok(reply) = replies.recv() {
+            let Ok(sample) = reply.result() else { continue };
+            let Some(reply) = rejections.decode::<SampleReply>(&sample.payload().to_bytes(), "replay/sample") else {
+                continue;
+            };
+            answered = true;
+            match reply {
+                SampleReply::Batch(batch) => {
+                    backoff = Duration::from_millis(1);
+                    if batches.send(Fetched::Batch(Box::new(batch))).is_err() {
+                        return;
+                    }
+                }
+                SampleReply::NotYet { .. } => {
+                    context.wait(backoff);
+                    backoff = (backoff * 2).min(Duration::from_millis(20));
+                }
+                SampleReply::Finished { inserted } => {
+                    let _ = batches.send(Fetched::Finished { inserted });
+                    return;
+                }
+            }
+        }
+        if !answered {
+            // No replay server (yet): do not spin.
+            context.wait(Duration::from_millis(100));
+        }
+    }
+}
+
+/// Moves a received batch into the learner's buffer, checking it has the learner's sizes.
+fn fill_batch(batch: &mut Batch, m: BatchMsg) -> anyhow::Result<()> {
+    let sizes = (m.batch_size as usize, m.history_length as usize, m.obs_dim as usize, m.act_dim as usize);
+    let expected = (batch.batch_size, batch.history_length, batch.obs_dim, batch.act_dim);
+    anyhow::ensure!(
+        sizes == expected,
+        "the replay server sent a batch of sizes {sizes:?}, the learner needs {expected:?}"
+    );
+    batch.obs = m.obs;
+    batch.act = m.act;
+    batch.rew = m.rew;
+    batch.next_obs = m.next_obs;
+    batch.terminated = m.terminated;
+    batch.hist_obs = m.hist_obs;
+    batch.hist_act = m.hist_act;
+    batch.hist_len = m.hist_len;
+    batch.next_hist_obs = m.next_hist_obs;
+    batch.next_hist_act = m.next_hist_act;
+    batch.next_hist_len = m.next_hist_len;
+    Ok(())
+}
+
+/// An update report as the metrics carry it (zeros for a skipped update, which JSON could
+/// not carry as NaN).
+pub fn update_metrics(r: &UpdateReport) -> UpdateMetrics {
+    if r.skipped_non_finite {
+        return UpdateMetrics { skipped_non_finite: true, ..UpdateMetrics::default() };
+    }
+    UpdateMetrics {
+        loss_q: r.loss_q,
+        loss_pi: r.loss_pi,
+        q1: r.q1,
+        q2: r.q2,
+        act_memory: r.act_memory,
+        q1_memory: r.q1_memory,
+        q2_memory: r.q2_memory,
+        act_memory_range: r.act_memory_range,
+        q1_memory_range: r.q1_memory_range,
+        q2_memory_range: r.q2_memory_range,
+        entropy: r.entropy,
+        alpha: r.alpha,
+        skipped_non_finite: false,
+    }
+}
+
+/// The inverse of [`update_metrics`], for the recorder.
+pub fn update_report(m: &UpdateMetrics) -> UpdateReport {
+    UpdateReport {
+        loss_q: m.loss_q,
+        loss_pi: m.loss_pi,
+        q1: m.q1,
+        q2: m.q2,
+        act_memory: m.act_memory,
+        q1_memory: m.q1_memory,
+        q2_memory: m.q2_memory,
+        act_memory_range: m.act_memory_range,
+        q1_memory_range: m.q1_memory_range,
+        q2_memory_range: m.q2_memory_range,
+        entropy: m.entropy,
+        alpha: m.alpha,
+        skipped_non_finite: m.skipped_non_finite,
+    }
+}

@@ -1,0 +1,29 @@
+//! Recall's roles over Zenoh, and the all-in-one run that hosts them all in one process.
+//!
+//! - [`connection`]: the connection flags every role shares, turned into a Zenoh config;
+//! - [`wire`]: publishing and decoding messages, rejection counters, metrics, stopping;
+//! - [`schedule`]: how many batches the replay server may hand out (sync and async);
+//! - [`env_server`], [`actor`], [`replay`], [`learner`], [`evaluator`]: the roles;
+//! - [`params`]: the parameter snapshots an actor or evaluator receives;
+//! - [`recorder`]: turns a run's metrics into its progress table (whoever records the
+//!   run also stops it at the end);
+//! - [`all_in_one`]: every role as a thread on one session, as `recall train` runs them.
+//!
+//! Roles know nothing of candle internals and algorithms nothing of Zenoh: a role calls
+//! `recall-algo` and `recall-replay` exactly as the single-process trainer does.
+#![forbid(unsafe_code)]
+
+pub mod actor;
+pub mod all_in_one;
+pub mod connection;
+pub mod env_server;
+pub mod evaluator;
+pub mod learner;
+pub mod params;
+pub mod recorder;
+pub mod replay;
+pub mod schedule;
+pub mod wire;
+
+pub use connection::{Connection, Mode};
+pub use wire::{Role, RunContext, StopSignal};

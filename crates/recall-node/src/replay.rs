@@ -1,0 +1,282 @@
+//! The replay-server role: stores the actors' chunks in the episode-aware store, answers
+//! `replay/sample` with batches with histories under the rate limiter, and keeps the
+//! run's clock: it alone sees every transition, so it publishes the end of each epoch
+//! (with the training episodes that ended in it) and the end of the step budget.
+//!
+//! An actor whose liveliness token disappears has its open episode marked truncated.
+
+use std::collections::HashMap;
+use std::sync::mpsc::channel;
+use std::time::{Duration, Instant};
+
+use rand_chacha::ChaCha8Rng;
+use recall_config::Schedule;
+use recall_env::build;
+use recall_proto::{BatchMsg, Keys, MetricBody, SampleReply, SampleRequest, TransitionChunk, encode};
+use recall_replay::{Batch, EpisodeStore, Transition};
+use recall_train::seeds::{Seeds, Stream};
+use tracing::{info, warn};
+use zenoh::Wait;
+use zenoh::query::Query;
+use zenoh::sample::SampleKind;
+
+use crate::schedule::RateLimiter;
+use crate::wire::{MetricsOut, Rejections, Role, RunContext, zenoh_error};
+
+enum Event {
+    Insert(Vec<u8>),
+    Sample(Query),
+    ActorGone(String),
+}
+
+pub fn run(context: &RunContext, id: &str) -> anyhow::Result<()> {
+    let keys = &context.keys;
+    let session = &context.session;
+    let (events, inbox) = channel::<Event>();
+    let inserts = events.clone();
+    let _inserts = session
+        .declare_subscriber(keys.replay_insert())
+        .callback(move |sample| {
+            let _ = inserts.send(Event::Insert(sample.payload().to_bytes().into_owned()));
+        })
+        .wait()
+        .map_err(zenoh_error)?;
+    let samples = events.clone();
+    let _samples = session
+        .declare_queryable(keys.replay_sample())
+        .callback(move |query| {
+            let _ = samples.send(Event::Sample(query));
+        })
+        .wait()
+        .map_err(zenoh_error)?;
+    let _actors = session
+        .liveliness()
+        .declare_subscriber(keys.all_alive(Role::Actor.as_str()))
+        .callback(move |sample| {
+            if sample.kind() == SampleKind::Delete {
+                let _ = events.send(Event::ActorGone(Keys::last_chunk(sample.key_expr().as_str()).to_string()));
+            }
+        })
+        .wait()
+        .map_err(zenoh_error)?;
+    let mut server = ReplayServer::new(context, id)?;
+    let _alive =
+        session.liveliness().declare_token(keys.alive(Role::Replay.as_str(), id)).wait().map_err(zenoh_error)?;
+    info!(id, capacity = server.store.capacity(), "replay server up");
+    while !context.stop.is_stopped() {
+        match inbox.recv_timeout(Duration::from_millis(100)) {
+            Ok(Event::Insert(bytes)) => server.insert(&bytes),
+            Ok(Event::Sample(query)) => server.answer(&query),
+            Ok(Event::ActorGone(actor)) => server.actor_gone(&actor),
+            Err(_) => {}
+        }
+        server.report();
+    }
+    Ok(())
+}
+
+pub struct ReplayServer {
+    pub store: EpisodeStore,
+    obs_dim: usize,
+    act_dim: usize,
+    limiter: RateLimiter,
+    schedule: Schedule,
+    rng: ChaCha8Rng,
+    batch: Option<Batch>,
+    /// Store keys of the episodes still open, by (actor, the actor's episode counter).
+    open: HashMap<(String, u64), u64>,
+    next_key: u64,
+    sampled: u64,
+    cut_short: u64,
+    rejections: Rejections,
+    metrics: MetricsOut,
+    epoch: Epoch,
+    last_report: Instant,
+    reported: (u64, u64),
+}
+
+/// The epoch in progress, as the replay server sees it.
+#[derive(Default)]
+struct Epoch {
+    index: u64,
+    returns: Vec<f64>,
+    lengths: Vec<u32>,
+    /// The budget is reached and the last epoch published.
+    closed: bool,
+}
+
+impl ReplayServer {
+    pub fn new(context: &RunContext, id: &str) -> anyhow::Result<Self> {
+        let config = &context.config;
+        let spec = build(&config.task).spec().clone();
+        let store =
+            EpisodeStore::new(config.replay.capacity.min(config.train.total_steps), spec.obs_dim, spec.act_dim)?;
+        Ok(Self {
+            store,
+            obs_dim: spec.obs_dim,
+            act_dim: spec.act_dim,
+            limiter: RateLimiter::new(config),
+            schedule: config.train.schedule,
+            rng: Seeds::new(config.seed).rng(Stream::Sampling),
+            batch: None,
+            open: HashMap::new(),
+            next_key: 0,
+            sampled: 0,
+            cut_short: 0,
+            rejections: Rejections::default(),
+            metrics: MetricsOut::new(context, Role::Replay, id),
+            epoch: Epoch { index: 1, ..Epoch::default() },
+            last_report: Instant::now(),
+            reported: (0, 0),
+        })
+    }
+
+    fn insert(&mut self, bytes: &[u8]) {
+        let Some(chunk) = self.rejections.decode::<TransitionChunk>(bytes, "replay/insert") else { return };
+        let episode = (chunk.actor.clone(), chunk.episode);
+        let key = *self.open.entry(episode.clone()).or_insert_with(|| {
+            self.next_key += 1;
+            self.next_key
+        });
+        let (o, a) = (chunk.obs_dim as usize, chunk.act_dim as usize);
+        for i in 0..chunk.len() {
+            if self.store.inserted_total() >= self.limiter.total_steps() {
+                break;
+            }
+            let transition = Transition {
+                obs: &chunk.obs[i * o..][..o],
+                act: &chunk.act[i * a..][..a],
+                reward: chunk.reward[i],
+                next_obs: &chunk.next_obs[i * o..][..o],
+                terminated: chunk.terminated[i],
+                truncated: chunk.truncated[i],
+            };
+            if let Err(error) = self.store.insert(key, &transition) {
+                self.rejections.reject("replay/insert", &error);
+                return;
+            }
+            if transition.terminated || transition.truncated {
+                self.open.remove(&episode);
+                if let Some(end) = chunk.episode_end.filter(|_| i + 1 == chunk.len()) {
+                    self.epoch.returns.push(end.ret);
+                    self.epoch.lengths.push(end.len);
+                }
+            }
+            self.close_epoch_if_due(&chunk);
+        }
+        if chunk.cut_short && self.open.remove(&episode).is_some() && self.store.truncate_episode(key) {
+            self.cut_short += 1;
+        }
+    }
+
+    /// Publishes the epoch that the newest transition completed, if it did.
+    fn close_epoch_if_due(&mut self, chunk: &TransitionChunk) {
+        let inserted = self.store.inserted_total();
+        let last = inserted >= self.limiter.total_steps();
+        if self.epoch.closed || !(last || inserted.is_multiple_of(self.limiter.steps_per_epoch())) {
+            return;
+        }
+        let epoch = std::mem::take(&mut self.epoch);
+        let min_updates = match self.schedule {
+            Schedule::Sync => self.limiter.due(inserted),
+            Schedule::Async => 0,
+        };
+        self.metrics.publish(MetricBody::Epoch {
+            epoch: epoch.index,
+            env_steps: inserted,
+            params_version: chunk.params_version,
+            min_updates,
+            train_returns: epoch.returns,
+            train_lengths: epoch.lengths,
+            last,
+        });
+        self.epoch = Epoch { index: epoch.index + 1, closed: last, ..Epoch::default() };
+        if last {
+            info!(inserted, "the step budget is stored");
+        }
+    }
+
+    fn actor_gone(&mut self, actor: &str) {
+        let gone: Vec<(String, u64)> = self.open.keys().filter(|(a, _)| a == actor).cloned().collect();
+        for episode in gone {
+            let key = self.open.remove(&episode).expect("listed above");
+            if self.store.truncate_episode(key) {
+                self.cut_short += 1;
+                info!(actor, episode = episode.1, "actor gone: its open episode is stored as truncated");
+            }
+        }
+    }
+
+    fn answer(&mut self, query: &Query) {
+        let bytes = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
+        let Some(request) = self.rejections.decode::<SampleRequest>(&bytes, "replay/sample") else { return };
+        let reply = self.sample(&request);
+        if let Err(error) = query.reply(query.key_expr().clone(), encode(&reply)).wait() {
+            warn!(%error, "could not answer a sample request");
+        }
+    }
+
+    /// A batch if the rate limiter allows one, else why not.
+    pub fn sample(&mut self, request: &SampleRequest) -> SampleReply {
+        let inserted = self.store.inserted_total();
+        if self.limiter.finished(inserted, self.sampled) {
+            return SampleReply::Finished { inserted };
+        }
+        let (size, l) = (request.batch_size as usize, request.history_length as usize);
+        if self.store.len() < size.max(1) || !self.limiter.may_sample(inserted, self.sampled) {
+            return SampleReply::NotYet { inserted };
+        }
+        let (o, a) = (self.obs_dim, self.act_dim);
+        let batch = match &mut self.batch {
+            Some(b) if b.batch_size == size && b.history_length == l => b,
+            slot => slot.insert(Batch::new(size, l, o, a)),
+        };
+        if let Err(error) = self.store.sample(&mut self.rng, l, batch) {
+            self.rejections.reject("replay/sample", &error);
+            return SampleReply::NotYet { inserted };
+        }
+        self.sampled += 1;
+        SampleReply::Batch(batch_message(batch, inserted))
+    }
+
+    fn report(&mut self) {
+        if self.last_report.elapsed() < Duration::from_secs(1) {
+            return;
+        }
+        let seconds = self.last_report.elapsed().as_secs_f64();
+        self.last_report = Instant::now();
+        let (inserted, sampled) = (self.store.inserted_total(), self.sampled);
+        self.metrics.publish(MetricBody::Replay {
+            size: self.store.len() as u64,
+            inserted,
+            sampled,
+            insert_rate: (inserted - self.reported.0) as f64 / seconds,
+            sample_rate: (sampled - self.reported.1) as f64 / seconds,
+            cut_short: self.cut_short,
+            rejected: self.rejections.count(),
+        });
+        self.reported = (inserted, sampled);
+    }
+}
+
+/// A filled batch as the protocol carries it.
+pub fn batch_message(batch: &Batch, inserted: u64) -> BatchMsg {
+    BatchMsg {
+        inserted,
+        batch_size: batch.batch_size as u32,
+        history_length: batch.history_length as u32,
+        obs_dim: batch.obs_dim as u32,
+        act_dim: batch.act_dim as u32,
+        obs: batch.obs.clone(),
+        act: batch.act.clone(),
+        rew: batch.rew.clone(),
+        next_obs: batch.next_obs.clone(),
+        terminated: batch.terminated.clone(),
+        hist_obs: batch.hist_obs.clone(),
+        hist_act: batch.hist_act.clone(),
+        hist_len: batch.hist_len.clone(),
+        next_hist_obs: batch.next_hist_obs.clone(),
+        next_hist_act: batch.next_hist_act.clone(),
+        next_hist_len: batch.next_hist_len.clone(),
+    }
+}

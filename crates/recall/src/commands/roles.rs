@@ -1,0 +1,85 @@
+//! One role per process: `recall router`, `recall env serve`, `recall actor`,
+//! `recall replay`, `recall learner`, `recall evaluator`, all taking the same connection
+//! flags. The
+//! learner also records the run (its directory and progress table) and stops every
+//! role when the last epoch is written.
+
+use anyhow::Context;
+use recall_config::RunConfig;
+use recall_node::{Connection, Mode, RunContext, StopSignal, actor, env_server, evaluator, learner, recorder, replay};
+use recall_train::RunDir;
+use tracing::info;
+use zenoh::Wait;
+
+use crate::cli::{RoleArgs, RoleCommand};
+use crate::commands::shutdown;
+use crate::commands::train::{QuietLog, key_safe};
+
+pub fn router(connection: &Connection) -> anyhow::Result<()> {
+    let session = connection.open(Mode::Router)?;
+    let stop = StopSignal::default();
+    shutdown::on_ctrl_c(stop.clone());
+    info!(zid = %session.zid(), listen = ?connection.listen, "router up");
+    eprintln!("router up");
+    while !stop.is_stopped() {
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    session.close().wait().map_err(|e| anyhow::anyhow!("closing the router: {e}"))
+}
+
+pub fn serve_env(args: &RoleArgs, id: &str, instances: usize) -> anyhow::Result<()> {
+    let (context, _) = join(args)?;
+    let result = env_server::run(&context, id, instances);
+    leave(&context)?;
+    result
+}
+
+/// Opens the session and the run context a role process works in.
+fn join(args: &RoleArgs) -> anyhow::Result<(RunContext, String)> {
+    let config = RunConfig::load(args.config.as_deref(), &args.overrides)?;
+    let run = args.run.clone().unwrap_or_else(|| key_safe(&config.exp_name));
+    let session = args.connection.open(Mode::Peer)?;
+    let stop = StopSignal::default();
+    shutdown::on_ctrl_c(stop.clone());
+    Ok((RunContext::new(session, &run, config, stop)?, run))
+}
+
+fn leave(context: &RunContext) -> anyhow::Result<()> {
+    context.session.close().wait().map_err(|e| anyhow::anyhow!("closing the session: {e}"))
+}
+
+pub fn run(command: RoleCommand) -> anyhow::Result<()> {
+    let (context, run) = join(command.args())?;
+    let result = match &command {
+        RoleCommand::Actor { index, .. } => actor::run(&context, *index),
+        RoleCommand::Replay { id, .. } => replay::run(&context, id),
+        RoleCommand::Evaluator { id, .. } => evaluator::run(&context, id),
+        RoleCommand::Learner { id, runs_dir, resume, .. } => {
+            let path = runs_dir.join(&run);
+            let mut run_dir = RunDir::create(&path, &context.config)
+                .with_context(|| format!("creating run directory {}", path.display()))?;
+            let checkpoint = Some(run_dir.checkpoint_path());
+            std::thread::scope(|scope| {
+                let learning = scope.spawn(|| learner::run(&context, id, checkpoint, *resume));
+                let records = recorder::record(&context, Some(&mut run_dir), &mut QuietLog);
+                context.broadcast_stop("the run is over")?;
+                context.stop.stop();
+                learning.join().expect("the learner thread panicked")?;
+                records.map(|_| ())
+            })
+        }
+    };
+    leave(&context)?;
+    result
+}
+
+impl RoleCommand {
+    fn args(&self) -> &RoleArgs {
+        match self {
+            RoleCommand::Actor { args, .. }
+            | RoleCommand::Replay { args, .. }
+            | RoleCommand::Learner { args, .. }
+            | RoleCommand::Evaluator { args, .. } => args,
+        }
+    }
+}

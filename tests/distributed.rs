@@ -1,0 +1,320 @@
+//! Recall's roles as separate `recall` processes talking Zenoh over loopback: a router,
+//! an env server, actors, a replay server, a learner and an evaluator train Pendulum,
+//! while `recall watch` and a Python client that no Recall code helps read the metrics.
+//! Mid-run one actor is killed with SIGKILL and garbage is published on two topics.
+
+use std::fs::File;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use recall_proto::{Keys, PROTOCOL_VERSION};
+use serde_json::Value;
+use zenoh::Wait;
+
+const RECALL: &str = env!("CARGO_BIN_EXE_recall");
+
+/// A child process that is killed if the test ends early; its output goes to files.
+struct Process {
+    name: String,
+    child: Child,
+    stdout: PathBuf,
+    stderr: PathBuf,
+}
+
+/// Where a process writes, to show when a test fails.
+#[derive(Clone)]
+struct Logs {
+    name: String,
+    stdout: PathBuf,
+    stderr: PathBuf,
+}
+
+impl Logs {
+    fn tail(&self) -> String {
+        let tail = |path: &Path| {
+            let text = std::fs::read_to_string(path).unwrap_or_default();
+            let lines: Vec<&str> = text.lines().collect();
+            lines[lines.len().saturating_sub(30)..].join("\n")
+        };
+        format!("--- {} stderr ---\n{}\n--- stdout ---\n{}", self.name, tail(&self.stderr), tail(&self.stdout))
+    }
+}
+
+impl Process {
+    fn start(dir: &Path, name: &str, program: &str, args: &[String]) -> Process {
+        let (stdout, stderr) = (dir.join(format!("{name}.out")), dir.join(format!("{name}.err")));
+        let child = Command::new(program)
+            .args(args)
+            .env("RUST_LOG", "recall=info,recall_node=info,warn")
+            .stdin(Stdio::null())
+            .stdout(File::create(&stdout).unwrap())
+            .stderr(File::create(&stderr).unwrap())
+            .spawn()
+            .unwrap_or_else(|e| panic!("starting {name} ({program}): {e}"));
+        Process { name: name.into(), child, stdout, stderr }
+    }
+
+    fn recall(dir: &Path, name: &str, args: &[String]) -> Process {
+        Self::start(dir, name, RECALL, args)
+    }
+
+    /// Waits for a clean exit.
+    fn finishes(&mut self, within: Duration) {
+        let deadline = Instant::now() + within;
+        while Instant::now() < deadline {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                assert!(status.success(), "{} exited with {status}:\n{}", self.name, self.log());
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        panic!("{} did not finish within {within:?}:\n{}", self.name, self.log());
+    }
+
+    fn logs(&self) -> Logs {
+        Logs { name: self.name.clone(), stdout: self.stdout.clone(), stderr: self.stderr.clone() }
+    }
+
+    fn log(&self) -> String {
+        self.logs().tail()
+    }
+}
+
+impl Drop for Process {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// The metrics `recall watch --json` has printed so far.
+fn metrics(watch: &Process) -> Vec<Value> {
+    let Ok(file) = File::open(&watch.stdout) else { return Vec::new() };
+    BufReader::new(file).lines().map_while(Result::ok).filter_map(|l| serde_json::from_str(&l).ok()).collect()
+}
+
+fn wait_for(what: &str, within: Duration, processes: &[Logs], mut done: impl FnMut() -> bool) {
+    let deadline = Instant::now() + within;
+    while Instant::now() < deadline {
+        if done() {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let logs: Vec<String> = processes.iter().map(Logs::tail).collect();
+    panic!("timed out after {within:?} waiting until {what}\n{}", logs.join("\n"));
+}
+
+/// The newest metric of `kind` from process `id`, if any.
+fn newest<'a>(all: &'a [Value], kind: &str, id: &str) -> Option<&'a Value> {
+    all.iter().rev().find(|m| m["kind"] == kind && m["id"] == id)
+}
+
+fn field(metric: Option<&Value>, name: &str) -> u64 {
+    metric.and_then(|m| m[name].as_u64()).unwrap_or(0)
+}
+
+/// The Python interpreter of a venv with eclipse-zenoh: `RECALL_PYTHON`, or one made
+/// under `target/` on first use.
+fn python_with_zenoh() -> PathBuf {
+    if let Ok(python) = std::env::var("RECALL_PYTHON") {
+        return python.into();
+    }
+    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target/python-venv");
+    let python = venv.join("bin/python");
+    if !python.exists() {
+        let made = Command::new("python3").args(["-m", "venv"]).arg(&venv).status();
+        assert!(made.is_ok_and(|s| s.success()), "python3 -m venv {} failed", venv.display());
+        let installed =
+            Command::new(venv.join("bin/pip")).args(["install", "--quiet", "eclipse-zenoh==1.10.2"]).status();
+        assert!(installed.is_ok_and(|s| s.success()), "pip install eclipse-zenoh failed");
+    }
+    python
+}
+
+#[test]
+fn separate_processes_train_and_survive_a_killed_actor_and_garbage() {
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path();
+    let run = "distributed";
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let connect: Vec<String> = ["--mode", "client", "--connect", &endpoint].map(String::from).into();
+    let role = |name: &str, extra: &[&str]| -> Vec<String> {
+        let mut args: Vec<String> = name.split(' ').map(String::from).collect();
+        args.extend(["--run".into(), run.into()]);
+        args.extend(connect.iter().cloned());
+        for set in [
+            "task=\"Pendulum\"",
+            "algo.history_length=2",
+            "network.memory_pre=[16]",
+            "network.memory_size=16",
+            "network.current=[16]",
+            "network.integrate=[16]",
+            "network.mlp=[32, 32]",
+            "train.schedule=\"async\"",
+            "train.total_steps=30000",
+            "train.start_steps=1000",
+            "train.update_after=500",
+            "train.steps_per_epoch=5000",
+            "train.test_episodes=2",
+            "replay.samples_per_insert=0.1",
+            "replay.rate_tolerance=100",
+            "node.actors=2",
+            "node.params_every=20",
+        ] {
+            args.extend(["--set".into(), set.into()]);
+        }
+        args.extend(extra.iter().map(|s| s.to_string()));
+        args
+    };
+    let router = Process::recall(dir, "router", &["router".into(), "--listen".into(), endpoint.clone()]);
+    std::thread::sleep(Duration::from_millis(500));
+    let watch_args: Vec<String> =
+        ["watch", "--run", run, "--json"].iter().map(|s| s.to_string()).chain(connect.clone()).collect();
+    let watch = Process::recall(dir, "watch", &watch_args);
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/watch_metrics.py");
+    let python = python_with_zenoh();
+    let python_client = Process::start(
+        dir,
+        "python",
+        python.to_str().unwrap(),
+        &[script.display().to_string(), endpoint.clone(), run.into(), "240".into()],
+    );
+    let runs = dir.join("runs").display().to_string();
+    let mut env = Process::recall(dir, "env", &role("env serve", &["--instances", "2"]));
+    let mut replay = Process::recall(dir, "replay", &role("replay", &[]));
+    let mut learner = Process::recall(dir, "learner", &role("learner", &["--runs-dir", &runs]));
+    let mut evaluator = Process::recall(dir, "evaluator", &role("evaluator", &[]));
+    let mut actor0 = Process::recall(dir, "actor0", &role("actor", &["--index", "0"]));
+    let mut actor1 = Process::recall(dir, "actor1", &role("actor", &["--index", "1"]));
+    let mut everyone: Vec<Logs> =
+        [&router, &env, &replay, &learner, &evaluator, &actor0, &actor1, &watch].map(Process::logs).into();
+
+    wait_for("both actors act with parameters from the learner", Duration::from_secs(90), &everyone, || {
+        let all = metrics(&watch);
+        ["actor0", "actor1"].iter().all(|id| field(newest(&all, "actor", id), "params_version") >= 1)
+    });
+
+    // SIGKILL: no goodbye, only the liveliness token times out with the connection.
+    actor1.child.kill().unwrap();
+    actor1.child.wait().unwrap();
+    let killed_at = metrics(&watch).len();
+    wait_for("the env server frees the killed actor's instance", Duration::from_secs(30), &everyone, || {
+        metrics(&watch)[killed_at..].iter().any(|m| m["kind"] == "env" && m["claimed"] == 1)
+    });
+    let actor2 = Process::recall(dir, "actor2", &role("actor", &["--index", "2"]));
+    everyone.push(actor2.logs());
+    wait_for("a new actor takes the freed instance and acts", Duration::from_secs(30), &everyone, || {
+        let all = metrics(&watch);
+        field(newest(&all, "actor", "actor2"), "steps") > 0
+            && newest(&all, "env", "env0").is_some_and(|m| m["claimed"] == 2)
+    });
+    wait_for(
+        "the replay server stores the killed actor's episode as truncated",
+        Duration::from_secs(30),
+        &everyone,
+        || field(newest(&metrics(&watch), "replay", "replay0"), "cut_short") >= 1,
+    );
+
+    // Garbage and a message from a future protocol version on two topics.
+    let session = zenoh::open(zenoh::Config::from_json5(&format!(
+        "{{ mode: 'client', connect: {{ endpoints: ['{endpoint}'] }}, scouting: {{ multicast: {{ enabled: false }} }} }}"
+    )).unwrap())
+    .wait()
+    .unwrap();
+    let keys = Keys::new(run).unwrap();
+    let mut future = b"RC".to_vec();
+    future.extend_from_slice(&(PROTOCOL_VERSION + 1).to_le_bytes());
+    future.extend_from_slice(&[5, 0, 0, 0]);
+    for key in [keys.replay_insert(), keys.params()] {
+        session.put(&key, b"not a recall message".to_vec()).wait().unwrap();
+        session.put(&key, future.clone()).wait().unwrap();
+    }
+    let updates_then = field(newest(&metrics(&watch), "learner", "learner0"), "updates");
+    wait_for("the rejections are counted and training goes on", Duration::from_secs(60), &everyone, || {
+        let all = metrics(&watch);
+        field(newest(&all, "replay", "replay0"), "rejected") >= 2
+            && field(newest(&all, "actor", "actor0"), "rejected") >= 2
+            && field(newest(&all, "learner", "learner0"), "updates") > updates_then + 50
+    });
+    session.close().wait().unwrap();
+
+    learner.finishes(Duration::from_secs(240));
+    for process in [&mut env, &mut replay, &mut evaluator, &mut actor0] {
+        process.finishes(Duration::from_secs(30));
+    }
+    let all = metrics(&watch);
+    let tests: Vec<&Value> = all.iter().filter(|m| m["kind"] == "test").collect();
+    assert_eq!(tests.len(), 6, "one test per epoch of 5000 steps in 30000");
+    assert!(tests.iter().all(|t| t["returns"].as_array().unwrap().len() == 2));
+    let progress = std::fs::read_to_string(dir.join("runs").join(run).join("progress.txt")).unwrap();
+    assert_eq!(progress.lines().count(), 1 + 6, "a header and one row per epoch:\n{progress}");
+    drop(actor2);
+
+    let mut python_client = python_client;
+    python_client.finishes(Duration::from_secs(60));
+    let seen: Value = serde_json::from_str(std::fs::read_to_string(&python_client.stdout).unwrap().trim()).unwrap();
+    for kind in ["episode", "learner", "replay", "test", "finished"] {
+        assert!(seen["kinds"][kind].as_u64().unwrap_or(0) > 0, "Python saw no `{kind}` metric: {seen}");
+    }
+    assert!(seen["last_test_return"].is_number(), "{seen}");
+}
+
+#[test]
+fn all_in_one_listens_for_outside_watchers() {
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let mut train = Process::recall(
+        dir,
+        "train",
+        &[
+            "train",
+            "--quiet",
+            "--listen",
+            &endpoint,
+            "--run-name",
+            "watched",
+            "--runs-dir",
+            &dir.join("runs").display().to_string(),
+            "--set",
+            "train.total_steps=3000",
+            "--set",
+            "train.start_steps=1000",
+            "--set",
+            "train.steps_per_epoch=1000",
+            "--set",
+            "train.test_episodes=1",
+            "--set",
+            "algo.history_length=1",
+            "--set",
+            "network.mlp=[32, 32]",
+            "--set",
+            "network.integrate=[16]",
+            "--set",
+            "network.current=[16]",
+            "--set",
+            "network.memory_pre=[16]",
+            "--set",
+            "network.memory_size=16",
+        ]
+        .map(String::from),
+    );
+    std::thread::sleep(Duration::from_secs(1));
+    let mut watch = Process::recall(
+        dir,
+        "watch",
+        &["watch", "--run", "watched", "--mode", "client", "--connect", &endpoint].map(String::from),
+    );
+    train.finishes(Duration::from_secs(180));
+    watch.finishes(Duration::from_secs(20));
+    let printed = std::fs::read_to_string(&watch.stdout).unwrap();
+    assert!(printed.lines().any(|l| l.starts_with("evaluator/evaluator0 test")), "{printed}");
+    assert!(printed.lines().any(|l| l.starts_with("recorder/recorder0 finished")), "{printed}");
+}

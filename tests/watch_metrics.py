@@ -1,0 +1,42 @@
+"""Watches a Recall run's metrics from Python with nothing but eclipse-zenoh and json.
+
+    python watch_metrics.py tcp/127.0.0.1:7447 <run> <seconds>
+
+Prints one JSON object: how many metrics of each kind arrived, and the mean test return
+of the last `test` metric. Stops early when the learner reports `finished`.
+"""
+
+import json
+import sys
+import time
+
+import zenoh
+
+
+def main() -> None:
+    endpoint, run, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3])
+    config = zenoh.Config()
+    config.insert_json5("mode", '"client"')
+    config.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    kinds: dict[str, int] = {}
+    last_test = None
+    with zenoh.open(config) as session:
+        subscriber = session.declare_subscriber(f"recall/{run}/metrics/**")
+        print("subscribed", file=sys.stderr, flush=True)
+        deadline = time.time() + seconds
+        while time.time() < deadline:
+            sample = subscriber.try_recv()
+            if sample is None:
+                time.sleep(0.01)
+                continue
+            metric = json.loads(sample.payload.to_bytes())
+            kinds[metric["kind"]] = kinds.get(metric["kind"], 0) + 1
+            if metric["kind"] == "test":
+                last_test = sum(metric["returns"]) / len(metric["returns"])
+            if metric["kind"] == "finished":
+                break
+    print(json.dumps({"kinds": kinds, "last_test_return": last_test}))
+
+
+if __name__ == "__main__":
+    main()
