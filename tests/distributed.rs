@@ -158,15 +158,19 @@ fn separate_processes_train_and_survive_a_killed_actor_and_garbage() {
             "network.integrate=[16]",
             "network.mlp=[32, 32]",
             "train.schedule=\"async\"",
-            "train.total_steps=30000",
+            // Long enough that the kill below lands while transitions are still stored.
+            "train.total_steps=100000",
             "train.start_steps=1000",
             "train.update_after=500",
-            "train.steps_per_epoch=5000",
+            "train.steps_per_epoch=20000",
             "train.test_episodes=2",
-            "replay.samples_per_insert=0.1",
+            "replay.samples_per_insert=0.04",
             "replay.rate_tolerance=100",
             "node.actors=2",
             "node.params_every=20",
+            // Every step reaches the replay server at once, so a killed actor's episode
+            // always has stored steps to mark truncated.
+            "node.chunk_size=1",
         ] {
             args.extend(["--set".into(), set.into()]);
         }
@@ -251,10 +255,10 @@ fn separate_processes_train_and_survive_a_killed_actor_and_garbage() {
     }
     let all = metrics(&watch);
     let tests: Vec<&Value> = all.iter().filter(|m| m["kind"] == "test").collect();
-    assert_eq!(tests.len(), 6, "one test per epoch of 5000 steps in 30000");
+    assert_eq!(tests.len(), 5, "one test per epoch of 20000 steps in 100000");
     assert!(tests.iter().all(|t| t["returns"].as_array().unwrap().len() == 2));
     let progress = std::fs::read_to_string(dir.join("runs").join(run).join("progress.txt")).unwrap();
-    assert_eq!(progress.lines().count(), 1 + 6, "a header and one row per epoch:\n{progress}");
+    assert_eq!(progress.lines().count(), 1 + 5, "a header and one row per epoch:\n{progress}");
     drop(actor2);
 
     let mut python_client = python_client;

@@ -336,7 +336,11 @@ impl<'a> Worker<'a> {
 }
 
 /// Asks every env server for an instance; takes the first offer and gives back the rest.
-fn claim_instance(context: &RunContext, actor: &str, rejections: &Rejections) -> anyhow::Result<Option<ClaimReply>> {
+pub fn claim_instance(
+    context: &RunContext,
+    actor: &str,
+    rejections: &Rejections,
+) -> anyhow::Result<Option<ClaimReply>> {
     let request = ClaimRequest { actor: actor.to_string() };
     let replies = context
         .session
@@ -372,7 +376,7 @@ fn task_spec(message: &TaskSpecMsg) -> TaskSpec {
 
 /// An instance on an env server, seen through the [`Env`] trait: every reset and step is
 /// one command and one reply over Zenoh.
-struct RemoteEnv {
+pub struct RemoteEnv {
     context: RunContext,
     actor: String,
     env_id: String,
@@ -386,7 +390,12 @@ struct RemoteEnv {
 }
 
 impl RemoteEnv {
-    fn new(context: &RunContext, actor: &str, claim: ClaimReply, rejections: Arc<Rejections>) -> anyhow::Result<Self> {
+    pub fn new(
+        context: &RunContext,
+        actor: &str,
+        claim: ClaimReply,
+        rejections: Arc<Rejections>,
+    ) -> anyhow::Result<Self> {
         let (sender, replies) = channel();
         let subscriber = context
             .session

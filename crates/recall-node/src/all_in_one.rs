@@ -80,7 +80,7 @@ fn spawn<'scope, 'env>(
 }
 
 /// Blocks until every role in `roles` has declared its liveliness token (or the run stops).
-fn wait_until_alive(context: &RunContext, roles: &[Role]) {
+pub fn wait_until_alive(context: &RunContext, roles: &[Role]) {
     for role in roles {
         let key = context.keys.all_alive(role.as_str());
         while !context.stop.is_stopped() {

@@ -186,7 +186,7 @@ impl Learner<'_> {
         }
         let snapshot = ParamSnapshot { version: self.version, updates, safetensors: self.agent.actor_snapshot() };
         let bytes = encode(&snapshot);
-        self.context.session.put(self.context.keys.params(), bytes.clone()).wait().map_err(zenoh_error)?;
+        self.context.put_bytes(&self.context.keys.params(), bytes.clone())?;
         *self.latest.lock().expect("never poisoned") = bytes;
         self.published_updates = Some(updates);
         Ok(())

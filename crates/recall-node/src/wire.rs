@@ -9,6 +9,7 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 use recall_config::RunConfig;
 use recall_proto::{Control, Keys, Message, Metric, MetricBody, decode, encode};
 use tracing::{info, warn};
+use zenoh::qos::CongestionControl;
 use zenoh::{Session, Wait};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -78,8 +79,14 @@ impl RunContext {
         Ok(Self { session, keys, config, stop })
     }
 
+    /// Sends a binary message. Unlike metrics it is never dropped under congestion: the
+    /// sender waits, so no transition, step or snapshot is lost to a full queue.
     pub fn put<M: Message>(&self, key: &str, message: &M) -> anyhow::Result<()> {
-        self.session.put(key, encode(message)).wait().map_err(zenoh_error)
+        self.put_bytes(key, encode(message))
+    }
+
+    pub fn put_bytes(&self, key: &str, bytes: Vec<u8>) -> anyhow::Result<()> {
+        self.session.put(key, bytes).congestion_control(CongestionControl::Block).wait().map_err(zenoh_error)
     }
 
     /// Asks every role of the run to finish.

@@ -178,6 +178,45 @@ pub struct EvalArgs {
 
 #[derive(Debug, Subcommand)]
 pub enum BenchCommand {
+    /// Actor ↔ env step exchange between two processes, beside a raw Zenoh ping-pong.
+    Step {
+        #[arg(long, default_value_t = 5000)]
+        steps: usize,
+    },
+    /// Replay ingest from synthetic actors while a learner samples (batch 100, l = 5).
+    Replay {
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Synthetic actor threads sending chunks of 50 HalfCheetah transitions.
+        #[arg(long, default_value_t = 4)]
+        actors: usize,
+    },
+    /// From publishing a parameter snapshot to the last listener process holding it.
+    Broadcast {
+        #[arg(long, default_value_t = 8)]
+        listeners: usize,
+        #[arg(long, default_value_t = 20)]
+        rounds: usize,
+    },
+    /// Environment steps per second of `recall train` with 1 and 2 actors.
+    EndToEnd {
+        #[arg(long, default_value_t = 4000)]
+        steps: usize,
+    },
+    /// The raw ping-pong's other end (started by `recall bench step`).
+    #[command(hide = true)]
+    Pong {
+        #[command(flatten)]
+        connection: Connection,
+    },
+    /// A broadcast listener (started by `recall bench broadcast`).
+    #[command(hide = true)]
+    Listen {
+        #[arg(long)]
+        index: usize,
+        #[command(flatten)]
+        connection: Connection,
+    },
     /// Learner updates per second at HalfCheetah's sizes, 1 and 2 threads, with time shares.
     Learner {
         /// Seconds of updates per case.
@@ -270,6 +309,14 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             commands::bench::learner_case(&case, seconds)
         }
         Command::Bench(BenchCommand::Learner { seconds, case: None }) => commands::bench::learner(seconds),
+        Command::Bench(BenchCommand::Step { steps }) => commands::bench_net::step(steps),
+        Command::Bench(BenchCommand::Replay { seconds, actors }) => commands::bench_net::replay(seconds, actors),
+        Command::Bench(BenchCommand::Broadcast { listeners, rounds }) => {
+            commands::bench_net::broadcast(listeners, rounds)
+        }
+        Command::Bench(BenchCommand::EndToEnd { steps }) => commands::bench_net::end_to_end(steps),
+        Command::Bench(BenchCommand::Pong { connection }) => commands::bench_net::pong(&connection),
+        Command::Bench(BenchCommand::Listen { index, connection }) => commands::bench_net::listen(&connection, index),
         Command::Env(EnvCommand::Serve { args, id, instances }) => commands::roles::serve_env(&args, &id, instances),
         Command::Env(EnvCommand::List { json }) => commands::env::list(json),
         Command::Env(EnvCommand::Rollout { task, seed, actions, max_steps }) => {

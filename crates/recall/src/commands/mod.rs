@@ -1,6 +1,7 @@
 //! One file per subcommand.
 
 pub mod bench;
+pub mod bench_net;
 pub mod env;
 pub mod eval;
 pub mod experiment;

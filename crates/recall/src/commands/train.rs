@@ -37,7 +37,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         path.display()
     );
     if !args.listen.is_empty() {
-        eprintln!("listening on {} for subscribers to recall/{name}/metrics/**", args.listen.join(", "));
+        eprintln!("listening on {} for subscribers to recall/{}/metrics/**", args.listen.join(", "), key_safe(&name));
     }
     let embedded = Embedded { run: key_safe(&name), listen: args.listen.clone() };
     let stop = StopSignal::default();

@@ -1,0 +1,412 @@
+//! `recall bench step | replay | broadcast | end-to-end`: the Zenoh figures of
+//! docs/benchmarks.md, each between real processes on loopback (this one and children
+//! it starts: `recall env serve`, `recall replay`, `recall bench pong`,
+//! `recall bench listen`).
+//!
+//! - step: an actor's step exchange with an env server (the actor's own `RemoteEnv`),
+//!   beside a raw Zenoh put/subscribe ping-pong of the same payload, in the same run;
+//! - replay: transitions/s a replay server stores from synthetic actors while a learner
+//!   samples batches of 100 with l = 5, and the sample latency;
+//! - broadcast: from publishing a parameter snapshot to the last of 8 listeners holding
+//!   the policy built from it;
+//! - end-to-end: environment steps per second of `recall train` on Pendulum with 1 and 2
+//!   actors, and the learner's share of time spent waiting for batches.
+
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use recall_algo::{Agent, Policy};
+use recall_config::RunConfig;
+use recall_env::{Env, build};
+use recall_node::actor::{RemoteEnv, claim_instance};
+use recall_node::all_in_one::{Embedded, train, wait_until_alive};
+use recall_node::wire::Rejections;
+use recall_node::{Connection, Mode, Role, RunContext, StopSignal};
+use recall_proto::{
+    EnvCommand, Metric, MetricBody, ParamSnapshot, SampleReply, SampleRequest, StepCommand, TransitionChunk, decode,
+    encode,
+};
+use recall_train::RunDir;
+use zenoh::Wait;
+use zenoh::qos::CongestionControl;
+
+/// A child process killed when dropped.
+struct ChildProcess(Child);
+
+impl Drop for ChildProcess {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn spawn(args: &[String]) -> anyhow::Result<ChildProcess> {
+    let exe = std::env::current_exe().context("finding the recall binary")?;
+    let child = Command::new(exe).args(args).stdin(Stdio::null()).stdout(Stdio::null()).spawn()?;
+    Ok(ChildProcess(child))
+}
+
+fn free_endpoint() -> anyhow::Result<String> {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+    Ok(format!("tcp/127.0.0.1:{port}"))
+}
+
+fn client(endpoints: &[String]) -> Connection {
+    Connection { mode: Some(Mode::Peer), connect: endpoints.to_vec(), ..Connection::default() }
+}
+
+/// Median and 99th percentile in microseconds.
+fn quantiles(mut samples: Vec<Duration>) -> (f64, f64) {
+    samples.sort();
+    let at = |q: f64| samples[((samples.len() - 1) as f64 * q).round() as usize].as_secs_f64() * 1e6;
+    (at(0.5), at(0.99))
+}
+
+fn config(task: &str, overrides: &[&str]) -> anyhow::Result<RunConfig> {
+    let mut all = vec![format!("task=\"{task}\"")];
+    all.extend(overrides.iter().map(|s| s.to_string()));
+    Ok(RunConfig::from_toml("bench", "", &all)?)
+}
+
+pub fn step(steps: usize) -> anyhow::Result<()> {
+    let (env_endpoint, pong_endpoint) = (free_endpoint()?, free_endpoint()?);
+    let run = "bench-step";
+    let _env = spawn(
+        &["env", "serve", "--run", run, "--listen", &env_endpoint, "--set", "task=\"Pendulum\""].map(String::from),
+    )?;
+    let _pong = spawn(&["bench", "pong", "--listen", &pong_endpoint].map(String::from))?;
+    std::thread::sleep(Duration::from_millis(500));
+    let session = client(&[env_endpoint, pong_endpoint]).open(Mode::Peer)?;
+    let context = RunContext::new(session, run, config("Pendulum", &[])?, StopSignal::default())?;
+    wait_until_alive(&context, &[Role::Env]);
+    let rejections = Arc::new(Rejections::default());
+    let claim = claim_instance(&context, "bench", &rejections)?.context("the env server offered no instance")?;
+    let mut env = RemoteEnv::new(&context, "bench", claim, rejections)?;
+    let command_bytes =
+        encode(&EnvCommand { actor: "bench".into(), episode: 1, step: 0, command: StepCommand::Act(vec![0.5]) }).len();
+    let raw_before = ping_pong(&context, command_bytes, steps / 2)?;
+    let recall = remote_steps(&mut env, steps)?;
+    let raw_after = ping_pong(&context, command_bytes, steps / 2)?;
+    let raw: Vec<Duration> = raw_before.into_iter().chain(raw_after).collect();
+    let ((rm, r99), (zm, z99)) = (quantiles(recall), quantiles(raw));
+    println!("| exchange | payload | median µs | p99 µs |");
+    println!("| --- | --- | --- | --- |");
+    println!("| actor ↔ env step (Pendulum, RemoteEnv) | {command_bytes} B | {rm:.0} | {r99:.0} |");
+    println!("| raw Zenoh put/subscribe ping-pong | {command_bytes} B | {zm:.0} | {z99:.0} |");
+    println!("ratio of medians: {:.2}", rm / zm);
+    drop(env);
+    context.session.close().wait().map_err(|e| anyhow::anyhow!("{e}"))
+}
+
+fn remote_steps(env: &mut RemoteEnv, steps: usize) -> anyhow::Result<Vec<Duration>> {
+    let mut obs = vec![0.0; env.spec().obs_dim];
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let mut times = Vec::with_capacity(steps);
+    env.reset(0, &mut obs)?;
+    while times.len() < steps {
+        let action = [rng.random_range(-2.0..2.0f32)];
+        let clock = Instant::now();
+        let step = env.step(&action, &mut obs)?;
+        times.push(clock.elapsed());
+        if step.terminated || step.truncated {
+            env.reset(times.len() as u64, &mut obs)?;
+        }
+    }
+    Ok(times)
+}
+
+fn ping_pong(context: &RunContext, bytes: usize, rounds: usize) -> anyhow::Result<Vec<Duration>> {
+    let session = &context.session;
+    let replies = session.declare_subscriber("recall-bench/pong").wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+    let publisher = session
+        .declare_publisher("recall-bench/ping")
+        .congestion_control(CongestionControl::Block)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    // Until the pong process has matched our subscriber and publisher.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        publisher.put(vec![0u8; bytes]).wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+        if replies.recv_timeout(Duration::from_millis(100)).map_err(|e| anyhow::anyhow!("{e}"))?.is_some() {
+            break;
+        }
+        if Instant::now() > deadline {
+            bail!("the pong process did not answer");
+        }
+    }
+    while replies.try_recv().map_err(|e| anyhow::anyhow!("{e}"))?.is_some() {}
+    let mut times = Vec::with_capacity(rounds);
+    for _ in 0..rounds {
+        let clock = Instant::now();
+        publisher.put(vec![1u8; bytes]).wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+        replies.recv().map_err(|e| anyhow::anyhow!("{e}"))?;
+        times.push(clock.elapsed());
+    }
+    Ok(times)
+}
+
+/// The other end of the raw ping-pong: answers every ping with the same bytes.
+pub fn pong(connection: &Connection) -> anyhow::Result<()> {
+    let session = connection.open(Mode::Peer)?;
+    let publisher = session
+        .declare_publisher("recall-bench/pong")
+        .congestion_control(CongestionControl::Block)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let pings = session.declare_subscriber("recall-bench/ping").wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+    while let Ok(sample) = pings.recv() {
+        publisher.put(sample.payload().clone()).wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    Ok(())
+}
+
+pub fn replay(seconds: f64, actors: usize) -> anyhow::Result<()> {
+    let endpoint = free_endpoint()?;
+    let run = "bench-replay";
+    let overrides = [
+        "train.total_steps=100000000",
+        "train.schedule=\"async\"",
+        "train.update_after=1000",
+        "replay.samples_per_insert=1000",
+        "algo.history_length=5",
+    ];
+    let mut args: Vec<String> = ["replay", "--run", run, "--listen", &endpoint].map(String::from).into();
+    args.extend(["--set".into(), "task=\"HalfCheetah\"".into()]);
+    for o in overrides {
+        args.extend(["--set".into(), o.into()]);
+    }
+    let _replay = spawn(&args)?;
+    std::thread::sleep(Duration::from_millis(500));
+    let config = config("HalfCheetah", &overrides)?;
+    let spec = build(&config.task).spec().clone();
+    let session = client(&[endpoint]).open(Mode::Peer)?;
+    let context = RunContext::new(session, run, config, StopSignal::default())?;
+    wait_until_alive(&context, &[Role::Replay]);
+    let stop = Arc::new(AtomicBool::new(false));
+    let sent = Arc::new(AtomicU64::new(0));
+    let inserted = Arc::new(AtomicU64::new(0));
+    let watcher = {
+        let inserted = inserted.clone();
+        context
+            .session
+            .declare_subscriber(context.keys.metrics("replay", "replay0"))
+            .callback(move |sample| {
+                if let Ok(Metric { body: MetricBody::Replay { inserted: n, .. }, .. }) =
+                    Metric::from_json(&sample.payload().to_bytes())
+                {
+                    inserted.store(n, Ordering::SeqCst);
+                }
+            })
+            .wait()
+            .map_err(|e| anyhow::anyhow!("{e}"))?
+    };
+    let latencies = std::thread::scope(|scope| -> anyhow::Result<Vec<Duration>> {
+        for actor in 0..actors {
+            let (context, stop, sent, spec) = (&context, &stop, &sent, &spec);
+            scope.spawn(move || {
+                let (o, a, n) = (spec.obs_dim, spec.act_dim, 50);
+                let mut episode = 0;
+                while !stop.load(Ordering::Relaxed) {
+                    episode += 1;
+                    for _ in 0..20 {
+                        let chunk = TransitionChunk {
+                            actor: format!("synthetic{actor}"),
+                            episode,
+                            params_version: 0,
+                            obs_dim: o as u32,
+                            act_dim: a as u32,
+                            obs: vec![0.1; n * o],
+                            act: vec![0.2; n * a],
+                            reward: vec![1.0; n],
+                            next_obs: vec![0.1; n * o],
+                            terminated: vec![false; n],
+                            truncated: vec![false; n],
+                            episode_end: None,
+                            cut_short: false,
+                        };
+                        let _ = context.put(&context.keys.replay_insert(), &chunk);
+                        sent.fetch_add(n as u64, Ordering::Relaxed);
+                    }
+                    let end = TransitionChunk { cut_short: true, ..empty_chunk(actor, episode) };
+                    let _ = context.put(&context.keys.replay_insert(), &end);
+                }
+            });
+        }
+        let request = encode(&SampleRequest { batch_size: 100, history_length: 5 });
+        let mut latencies = Vec::new();
+        let started = Instant::now();
+        let measure_from = Duration::from_secs(2);
+        let mut at_start = None;
+        while started.elapsed().as_secs_f64() < seconds {
+            let clock = Instant::now();
+            let replies = context
+                .session
+                .get(context.keys.replay_sample())
+                .payload(request.clone())
+                .timeout(Duration::from_secs(5))
+                .wait()
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            let mut got_batch = false;
+            while let Ok(reply) = replies.recv() {
+                if let Ok(sample) = reply.result() {
+                    got_batch |=
+                        matches!(decode::<SampleReply>(&sample.payload().to_bytes()), Ok(SampleReply::Batch(_)));
+                }
+            }
+            if got_batch && started.elapsed() > measure_from {
+                latencies.push(clock.elapsed());
+                at_start.get_or_insert((Instant::now(), inserted.load(Ordering::SeqCst)));
+            }
+        }
+        stop.store(true, Ordering::Relaxed);
+        let (from, stored_then) = at_start.context("no batch was sampled")?;
+        std::thread::sleep(Duration::from_millis(1100));
+        let rate = (inserted.load(Ordering::SeqCst) - stored_then) as f64 / from.elapsed().as_secs_f64();
+        println!(
+            "| replay ingest (HalfCheetah, chunks of 50, {actors} synthetic actors) | {rate:.0} transitions/s stored while sampling |"
+        );
+        Ok(latencies)
+    })?;
+    let (m, p99) = quantiles(latencies.clone());
+    println!("| sample batch 100, l = 5 | median {m:.0} µs, p99 {p99:.0} µs over {} samples |", latencies.len());
+    drop(watcher);
+    context.session.close().wait().map_err(|e| anyhow::anyhow!("{e}"))
+}
+
+fn empty_chunk(actor: usize, episode: u64) -> TransitionChunk {
+    TransitionChunk {
+        actor: format!("synthetic{actor}"),
+        episode,
+        params_version: 0,
+        obs_dim: 0,
+        act_dim: 0,
+        obs: Vec::new(),
+        act: Vec::new(),
+        reward: Vec::new(),
+        next_obs: Vec::new(),
+        terminated: Vec::new(),
+        truncated: Vec::new(),
+        episode_end: None,
+        cut_short: false,
+    }
+}
+
+pub fn broadcast(listeners: usize, rounds: usize) -> anyhow::Result<()> {
+    let endpoint = free_endpoint()?;
+    let session = Connection::embedded(vec![endpoint.clone()]).open(Mode::Peer)?;
+    let config = config("HalfCheetah", &[])?;
+    let spec = build(&config.task).spec().clone();
+    let agent = Agent::new(&config, spec.obs_dim, spec.act_dim, &spec.action_bounds)?;
+    let safetensors = agent.actor_snapshot();
+    let acks = session.declare_subscriber("recall-bench/ack/*").wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+    let _children: Vec<ChildProcess> = (0..listeners)
+        .map(|i| spawn(&["bench", "listen", "--index", &i.to_string(), "--connect", &endpoint].map(String::from)))
+        .collect::<anyhow::Result<_>>()?;
+    // Every listener answers a hello before the measured rounds.
+    let hello = encode(&ParamSnapshot { version: 0, updates: 0, safetensors: safetensors.clone() });
+    let mut ready = std::collections::HashSet::new();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while ready.len() < listeners {
+        session.put("recall-bench/params", hello.clone()).wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+        while let Ok(Some(ack)) = acks.recv_timeout(Duration::from_millis(200)) {
+            ready.insert(ack.key_expr().to_string());
+        }
+        if Instant::now() > deadline {
+            bail!("only {} of {listeners} listeners answered", ready.len());
+        }
+    }
+    while acks.try_recv().map_err(|e| anyhow::anyhow!("{e}"))?.is_some() {}
+    let mut times = Vec::new();
+    for version in 1..=rounds as u64 {
+        let bytes = encode(&ParamSnapshot { version, updates: version, safetensors: safetensors.clone() });
+        let clock = Instant::now();
+        session
+            .put("recall-bench/params", bytes)
+            .congestion_control(CongestionControl::Block)
+            .wait()
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let mut holding = 0;
+        while holding < listeners {
+            let ack = acks.recv().map_err(|e| anyhow::anyhow!("{e}"))?;
+            let acked = u64::from_le_bytes(ack.payload().to_bytes()[..8].try_into()?);
+            holding += usize::from(acked == version);
+        }
+        times.push(clock.elapsed());
+    }
+    let (m, p99) = quantiles(times);
+    println!(
+        "| parameter broadcast (LSTM-TD3 actor, HalfCheetah, {} B) to {listeners} listeners holding the policy | median {:.1} ms, p99 {:.1} ms over {rounds} rounds |",
+        hello.len(),
+        m / 1e3,
+        p99 / 1e3
+    );
+    session.close().wait().map_err(|e| anyhow::anyhow!("{e}"))
+}
+
+/// A broadcast listener: decodes each snapshot, builds the policy, acknowledges.
+pub fn listen(connection: &Connection, index: usize) -> anyhow::Result<()> {
+    let session = connection.open(Mode::Peer)?;
+    let config = config("HalfCheetah", &[])?;
+    let spec = build(&config.task).spec().clone();
+    let snapshots = session.declare_subscriber("recall-bench/params").wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+    let ack_key = format!("recall-bench/ack/{index}");
+    while let Ok(sample) = snapshots.recv() {
+        let snapshot: ParamSnapshot = decode(&sample.payload().to_bytes())?;
+        Policy::from_snapshot(&config, spec.obs_dim, spec.act_dim, &spec.action_bounds, &snapshot.safetensors)?;
+        session.put(&ack_key, snapshot.version.to_le_bytes().to_vec()).wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    Ok(())
+}
+
+pub fn end_to_end(steps: usize) -> anyhow::Result<()> {
+    println!("| run | actors | env steps/s | learner updates/s | learner waiting |");
+    println!("| --- | --- | --- | --- | --- |");
+    for (actors, schedule) in [(1, "sync"), (2, "async")] {
+        let total = steps.to_string();
+        let overrides = [
+            format!("train.total_steps={total}"),
+            "train.start_steps=1000".into(),
+            "train.test_episodes=1".into(),
+            format!("train.schedule=\"{schedule}\""),
+            format!("node.actors={actors}"),
+        ];
+        let overrides: Vec<&str> = overrides.iter().map(String::as_str).collect();
+        let config = config("Pendulum/POMDP-FLK(0.2)", &overrides)?;
+        let dir = tempfile_dir()?;
+        let run_dir = RunDir::create(&dir, &config)?;
+        let clock = Instant::now();
+        let embedded = Embedded { run: format!("bench-e2e-{actors}"), listen: Vec::new() };
+        train(config, &embedded, Some(run_dir), StopSignal::default(), &mut ())?;
+        let seconds = clock.elapsed().as_secs_f64();
+        let (mut waits, mut updates_per_sec) = (Vec::new(), 0.0);
+        for line in std::fs::read_to_string(dir.join("metrics.jsonl"))?.lines() {
+            if let Ok(Metric { body: MetricBody::Learner { updates, wait_share, updates_per_sec: u, .. }, .. }) =
+                Metric::from_json(line.as_bytes())
+                && updates > 0
+            {
+                waits.push(wait_share);
+                updates_per_sec = u;
+            }
+        }
+        let wait = waits.iter().sum::<f64>() / waits.len().max(1) as f64;
+        println!(
+            "| LSTM-TD3(5), Pendulum/POMDP-FLK(0.2), {steps} steps, {schedule} | {actors} | {:.0} | {updates_per_sec:.1} | {:.0}% |",
+            steps as f64 / seconds,
+            100.0 * wait
+        );
+        std::fs::remove_dir_all(&dir)?;
+    }
+    Ok(())
+}
+
+fn tempfile_dir() -> anyhow::Result<PathBuf> {
+    let dir = std::env::temp_dir().join(format!("recall-bench-e2e-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    Ok(dir)
+}
