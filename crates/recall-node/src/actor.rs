@@ -293,7 +293,7 @@ impl<'a> Worker<'a> {
 
     fn flush(&mut self) -> anyhow::Result<()> {
         if let Some(chunk) = self.chunk.take() {
-            self.context.put(&self.context.keys.replay_insert(), &chunk)?;
+            self.context.put_bulk(&self.context.keys.replay_insert(), &chunk)?;
         }
         Ok(())
     }
@@ -316,7 +316,7 @@ impl<'a> Worker<'a> {
             cut_short: false,
         });
         chunk.cut_short = true;
-        self.context.put(&self.context.keys.replay_insert(), &chunk)
+        self.context.put_bulk(&self.context.keys.replay_insert(), &chunk)
     }
 
     fn report(&mut self) {

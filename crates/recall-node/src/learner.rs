@@ -17,6 +17,7 @@ use recall_proto::{BatchMsg, MetricBody, ParamSnapshot, SampleReply, SampleReque
 use recall_replay::Batch;
 use tracing::{info, warn};
 use zenoh::Wait;
+use zenoh::qos::Priority;
 
 use crate::schedule::RateLimiter;
 use crate::wire::{MetricsOut, Rejections, Role, RunContext, zenoh_error};
@@ -218,6 +219,8 @@ fn prefetch(context: &RunContext, rejections: &Rejections, batches: &SyncSender<
             .session
             .get(context.keys.replay_sample())
             .payload(request.clone())
+            // Replies come back at the query's priority, ahead of bulk transitions.
+            .priority(Priority::InteractiveHigh)
             .timeout(Duration::from_secs(5))
             .wait()
         {

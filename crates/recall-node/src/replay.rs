@@ -25,7 +25,8 @@ use crate::wire::{MetricsOut, Rejections, Role, RunContext, zenoh_error};
 
 enum Event {
     Insert(Vec<u8>),
-    Sample(Query),
+    /// A sample request is waiting in the query queue.
+    Sample,
     ActorGone(String),
 }
 
@@ -33,6 +34,9 @@ pub fn run(context: &RunContext, id: &str) -> anyhow::Result<()> {
     let keys = &context.keys;
     let session = &context.session;
     let (events, inbox) = channel::<Event>();
+    // Sample requests jump the queue of inserts: the learner must not wait behind a
+    // backlog of chunks.
+    let (queries, waiting) = channel::<Query>();
     let inserts = events.clone();
     let _inserts = session
         .declare_subscriber(keys.replay_insert())
@@ -45,7 +49,8 @@ pub fn run(context: &RunContext, id: &str) -> anyhow::Result<()> {
     let _samples = session
         .declare_queryable(keys.replay_sample())
         .callback(move |query| {
-            let _ = samples.send(Event::Sample(query));
+            let _ = queries.send(query);
+            let _ = samples.send(Event::Sample);
         })
         .wait()
         .map_err(zenoh_error)?;
@@ -64,11 +69,14 @@ pub fn run(context: &RunContext, id: &str) -> anyhow::Result<()> {
         session.liveliness().declare_token(keys.alive(Role::Replay.as_str(), id)).wait().map_err(zenoh_error)?;
     info!(id, capacity = server.store.capacity(), "replay server up");
     while !context.stop.is_stopped() {
-        match inbox.recv_timeout(Duration::from_millis(100)) {
+        let event = inbox.recv_timeout(Duration::from_millis(100));
+        for query in waiting.try_iter() {
+            server.answer(&query);
+        }
+        match event {
             Ok(Event::Insert(bytes)) => server.insert(&bytes),
-            Ok(Event::Sample(query)) => server.answer(&query),
             Ok(Event::ActorGone(actor)) => server.actor_gone(&actor),
-            Err(_) => {}
+            Ok(Event::Sample) | Err(_) => {}
         }
         server.report();
     }
@@ -177,8 +185,12 @@ impl ReplayServer {
             return;
         }
         let epoch = std::mem::take(&mut self.epoch);
+        // The last epoch is tested once the learner has done every update the budget owes
+        // (under async it is still catching up when the last transition arrives); under
+        // sync every epoch is tested with exactly the sequential trainer's updates.
         let min_updates = match self.schedule {
             Schedule::Sync => self.limiter.due(inserted),
+            Schedule::Async if last => self.limiter.due(inserted),
             Schedule::Async => 0,
         };
         self.metrics.publish(MetricBody::Epoch {

@@ -9,7 +9,7 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 use recall_config::RunConfig;
 use recall_proto::{Control, Keys, Message, Metric, MetricBody, decode, encode};
 use tracing::{info, warn};
-use zenoh::qos::CongestionControl;
+use zenoh::qos::{CongestionControl, Priority};
 use zenoh::{Session, Wait};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -86,7 +86,21 @@ impl RunContext {
     }
 
     pub fn put_bytes(&self, key: &str, bytes: Vec<u8>) -> anyhow::Result<()> {
-        self.session.put(key, bytes).congestion_control(CongestionControl::Block).wait().map_err(zenoh_error)
+        self.put_at(key, bytes, Priority::Data)
+    }
+
+    /// Transition chunks: bulk data that yields to steps, samples and parameters.
+    pub fn put_bulk<M: Message>(&self, key: &str, message: &M) -> anyhow::Result<()> {
+        self.put_at(key, encode(message), Priority::DataLow)
+    }
+
+    fn put_at(&self, key: &str, bytes: Vec<u8>, priority: Priority) -> anyhow::Result<()> {
+        self.session
+            .put(key, bytes)
+            .congestion_control(CongestionControl::Block)
+            .priority(priority)
+            .wait()
+            .map_err(zenoh_error)
     }
 
     /// Asks every role of the run to finish.

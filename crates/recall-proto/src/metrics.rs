@@ -59,8 +59,9 @@ pub enum MetricBody {
         env_steps: u64,
         /// The version the actor whose transitions closed the epoch was acting with.
         params_version: u64,
-        /// Sync schedule: the updates the parameters tested for this epoch must include
-        /// (what the sequential trainer had done by then); 0 under the async schedule.
+        /// The updates the parameters tested for this epoch must include: under sync what
+        /// the sequential trainer had done by then; under async 0, except for the last
+        /// epoch, which waits for every update the budget owes.
         min_updates: u64,
         train_returns: Vec<f64>,
         train_lengths: Vec<u32>,

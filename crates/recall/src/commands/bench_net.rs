@@ -34,7 +34,7 @@ use recall_proto::{
 };
 use recall_train::RunDir;
 use zenoh::Wait;
-use zenoh::qos::CongestionControl;
+use zenoh::qos::{CongestionControl, Priority};
 
 /// A child process killed when dropped.
 struct ChildProcess(Child);
@@ -230,11 +230,11 @@ pub fn replay(seconds: f64, actors: usize) -> anyhow::Result<()> {
                             episode_end: None,
                             cut_short: false,
                         };
-                        let _ = context.put(&context.keys.replay_insert(), &chunk);
+                        let _ = context.put_bulk(&context.keys.replay_insert(), &chunk);
                         sent.fetch_add(n as u64, Ordering::Relaxed);
                     }
                     let end = TransitionChunk { cut_short: true, ..empty_chunk(actor, episode) };
-                    let _ = context.put(&context.keys.replay_insert(), &end);
+                    let _ = context.put_bulk(&context.keys.replay_insert(), &end);
                 }
             });
         }
@@ -249,6 +249,7 @@ pub fn replay(seconds: f64, actors: usize) -> anyhow::Result<()> {
                 .session
                 .get(context.keys.replay_sample())
                 .payload(request.clone())
+                .priority(Priority::InteractiveHigh)
                 .timeout(Duration::from_secs(5))
                 .wait()
                 .map_err(|e| anyhow::anyhow!("{e}"))?;
