@@ -1,7 +1,8 @@
 //! Recall's roles as separate `recall` processes talking Zenoh over loopback: a router,
 //! an env server, actors, a replay server, a learner and an evaluator train Pendulum,
 //! while `recall watch` and a Python client that no Recall code helps read the metrics.
-//! Mid-run one actor is killed with SIGKILL and garbage is published on two topics.
+//! Mid-run one actor is killed with SIGKILL, garbage is published on two topics, and the
+//! env server is killed while a second one takes over.
 
 use std::fs::File;
 use std::io::{BufRead, BufReader};
@@ -212,7 +213,7 @@ fn separate_processes_train_and_survive_a_killed_actor_and_garbage() {
     wait_for("the env server frees the killed actor's instance", Duration::from_secs(30), &everyone, || {
         metrics(&watch)[killed_at..].iter().any(|m| m["kind"] == "env" && m["claimed"] == 1)
     });
-    let actor2 = Process::recall(dir, "actor2", &role("actor", &["--index", "2"]));
+    let mut actor2 = Process::recall(dir, "actor2", &role("actor", &["--index", "2"]));
     everyone.push(actor2.logs());
     wait_for("a new actor takes the freed instance and acts", Duration::from_secs(30), &everyone, || {
         let all = metrics(&watch);
@@ -249,8 +250,24 @@ fn separate_processes_train_and_survive_a_killed_actor_and_garbage() {
     });
     session.close().wait().unwrap();
 
+    // The env server dies: its actors time out, cut their episodes short (truncated, not
+    // terminal) and claim elsewhere; a second server has one instance for one of them.
+    let mut env1 = Process::recall(dir, "env1", &role("env serve", &["--id", "env1", "--instances", "1"]));
+    everyone.push(env1.logs());
+    let cut_before = field(newest(&metrics(&watch), "replay", "replay0"), "cut_short");
+    env.child.kill().unwrap();
+    env.child.wait().unwrap();
+    wait_for("an actor of the dead env server acts on the other one", Duration::from_secs(60), &everyone, || {
+        let all = metrics(&watch);
+        let timeouts = field(newest(&all, "actor", "actor0"), "env_timeouts")
+            + field(newest(&all, "actor", "actor2"), "env_timeouts");
+        timeouts >= 2
+            && newest(&all, "env", "env1").is_some_and(|m| m["claimed"] == 1 && m["steps"].as_u64() > Some(0))
+            && field(newest(&all, "replay", "replay0"), "cut_short") >= cut_before + 2
+    });
+
     learner.finishes(Duration::from_secs(240));
-    for process in [&mut env, &mut replay, &mut evaluator, &mut actor0] {
+    for process in [&mut env1, &mut replay, &mut evaluator, &mut actor0, &mut actor2] {
         process.finishes(Duration::from_secs(30));
     }
     let all = metrics(&watch);
@@ -259,7 +276,6 @@ fn separate_processes_train_and_survive_a_killed_actor_and_garbage() {
     assert!(tests.iter().all(|t| t["returns"].as_array().unwrap().len() == 2));
     let progress = std::fs::read_to_string(dir.join("runs").join(run).join("progress.txt")).unwrap();
     assert_eq!(progress.lines().count(), 1 + 5, "a header and one row per epoch:\n{progress}");
-    drop(actor2);
 
     let mut python_client = python_client;
     python_client.finishes(Duration::from_secs(60));

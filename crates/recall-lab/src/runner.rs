@@ -94,7 +94,10 @@ pub fn run(
             let events = events.clone();
             let queue = &queue;
             scope.spawn(move || {
-                while let Some(plan) = queue.lock().expect("no worker panics holding the queue").pop_front() {
+                loop {
+                    // Taken in its own statement: the lock must not be held while the run goes.
+                    let next = queue.lock().expect("no worker panics holding the queue").pop_front();
+                    let Some(plan) = next else { break };
                     let _ = events.send(RunEvent::Started(plan));
                     let started = Instant::now();
                     let event = match run_one(plan, out_dir, program) {

@@ -2,7 +2,8 @@
 //! acts with the newest parameters it holds (uniform random during its start steps,
 //! with exploration noise after), and ships transitions to the replay server in chunks.
 //!
-//! It never waits for the learner under the async schedule; under the sync schedule it
+//! It never waits for the learner under the async schedule (without parameters yet it
+//! keeps acting uniformly at random); under the sync schedule it
 //! waits for the parameters of every block of updates, which makes a one-actor run draw
 //! exactly what the single-process trainer draws. An environment that stops answering
 //! ends the episode as truncated (never terminal); the actor claims another instance.
@@ -54,6 +55,7 @@ pub fn run(context: &RunContext, index: u64) -> anyhow::Result<()> {
                 info!(actor = worker.id, "no free environment instance yet; asking again");
             }
             refused += 1;
+            worker.report();
             context.wait(Duration::from_millis(500));
             continue;
         };
@@ -163,7 +165,10 @@ impl<'a> Worker<'a> {
             }
             self.take_new_params(spec);
             let explore = self.steps >= self.start_steps;
-            if explore && self.held.is_none() && !self.wait_for_updates(0, spec) {
+            // Sync: the sequential algorithm acts with the initial parameters, so wait for
+            // them. Async: no learner yet is no reason to stop acting.
+            let sync = self.context.config.train.schedule == Schedule::Sync;
+            if explore && sync && self.held.is_none() && !self.wait_for_updates(0, spec) {
                 return Ok(Err(Interrupted::Stopped));
             }
             let acting = match (&self.held, explore) {
@@ -196,7 +201,7 @@ impl<'a> Worker<'a> {
             } else if self.chunk.as_ref().is_some_and(|c| c.len() >= self.context.config.node.chunk_size) {
                 self.flush()?;
             }
-            if self.context.config.train.schedule == Schedule::Sync {
+            if sync {
                 let (due, before) = (self.limiter.due(self.steps), self.limiter.due(self.steps - 1));
                 if due > before {
                     self.flush()?;
