@@ -117,6 +117,17 @@ fn newest<'a>(all: &'a [Value], kind: &str, id: &str) -> Option<&'a Value> {
     all.iter().rev().find(|m| m["kind"] == kind && m["id"] == id)
 }
 
+/// How many parameter versions actor `id` has reported acting with.
+fn held_versions(all: &[Value], id: &str) -> usize {
+    let versions: std::collections::BTreeSet<u64> = all
+        .iter()
+        .filter(|m| m["kind"] == "actor" && m["id"] == id)
+        .filter_map(|m| m["params_version"].as_u64())
+        .filter(|v| *v > 0)
+        .collect();
+    versions.len()
+}
+
 fn field(metric: Option<&Value>, name: &str) -> u64 {
     metric.and_then(|m| m[name].as_u64()).unwrap_or(0)
 }
@@ -203,7 +214,7 @@ fn separate_processes_train_and_survive_a_killed_actor_and_garbage() {
 
     wait_for("both actors act with parameters from the learner", Duration::from_secs(90), &everyone, || {
         let all = metrics(&watch);
-        ["actor0", "actor1"].iter().all(|id| field(newest(&all, "actor", id), "params_version") >= 1)
+        ["actor0", "actor1"].iter().all(|id| held_versions(&all, id) >= 2)
     });
 
     // SIGKILL: no goodbye, only the liveliness token times out with the connection.
@@ -284,6 +295,81 @@ fn separate_processes_train_and_survive_a_killed_actor_and_garbage() {
         assert!(seen["kinds"][kind].as_u64().unwrap_or(0) > 0, "Python saw no `{kind}` metric: {seen}");
     }
     assert!(seen["last_test_return"].is_number(), "{seen}");
+}
+
+#[test]
+fn a_restarted_learner_resumes_from_its_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path();
+    let run = "restart";
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let role = |name: &str, extra: &[&str]| -> Vec<String> {
+        let mut args: Vec<String> = name.split(' ').map(String::from).collect();
+        args.extend(["--run", run, "--mode", "client", "--connect", &endpoint].map(String::from));
+        for set in [
+            "task=\"Pendulum\"",
+            "algo.name=\"td3\"",
+            "network.mlp=[32, 32]",
+            "train.schedule=\"async\"",
+            "train.total_steps=60000",
+            "train.start_steps=500",
+            "train.update_after=500",
+            "train.steps_per_epoch=6000",
+            "train.test_episodes=1",
+            "replay.samples_per_insert=0.1",
+            "replay.rate_tolerance=100",
+        ] {
+            args.extend(["--set".into(), set.into()]);
+        }
+        args.extend(extra.iter().map(|s| s.to_string()));
+        args
+    };
+    let runs = dir.join("runs");
+    let runs_arg = runs.display().to_string();
+    let _router = Process::recall(dir, "router", &["router".into(), "--listen".into(), endpoint.clone()]);
+    std::thread::sleep(Duration::from_millis(500));
+    let watch_args: Vec<String> =
+        ["watch", "--run", run, "--json", "--mode", "client", "--connect", &endpoint].map(String::from).into();
+    let watch = Process::recall(dir, "watch", &watch_args);
+    let mut env = Process::recall(dir, "env", &role("env serve", &[]));
+    let mut replay = Process::recall(dir, "replay", &role("replay", &[]));
+    let mut evaluator = Process::recall(dir, "evaluator", &role("evaluator", &[]));
+    let mut actor = Process::recall(dir, "actor0", &role("actor", &[]));
+    let mut learner = Process::recall(dir, "learner", &role("learner", &["--runs-dir", &runs_arg]));
+    let mut everyone: Vec<Logs> = [&env, &replay, &evaluator, &actor, &learner, &watch].map(Process::logs).into();
+    let checkpoint = runs.join(run).join("checkpoints").join("latest.safetensors");
+    wait_for("the learner checkpoints at the end of an epoch", Duration::from_secs(120), &everyone, || {
+        checkpoint.exists() && dir.join("runs").join(run).join("progress.txt").exists()
+    });
+    learner.child.kill().unwrap();
+    learner.child.wait().unwrap();
+    let killed_at = metrics(&watch).len();
+    let mut learner = Process::recall(dir, "learner2", &role("learner", &["--runs-dir", &runs_arg, "--resume"]));
+    everyone.push(learner.logs());
+    let mut resumed_updates = 0;
+    wait_for("the restarted learner loads the checkpoint", Duration::from_secs(60), &everyone, || {
+        let log = std::fs::read_to_string(&learner.stderr).unwrap_or_default();
+        let line = log.lines().find(|l| l.contains("resumed from a checkpoint"));
+        resumed_updates = line
+            .and_then(|l| l.split("updates=").nth(1))
+            .and_then(|rest| rest.split(|c: char| !c.is_ascii_digit()).next())
+            .and_then(|n| n.parse::<u64>().ok())
+            .unwrap_or(0);
+        resumed_updates > 0
+    });
+    assert!(resumed_updates >= 500, "epoch 1 owes 550 updates; the checkpoint holds {resumed_updates}");
+    wait_for("the restarted learner updates on from there", Duration::from_secs(60), &everyone, || {
+        let after: Vec<Value> = metrics(&watch)[killed_at..].to_vec();
+        after.iter().find(|m| m["kind"] == "learner").is_some_and(|m| m["updates"].as_u64() >= Some(resumed_updates))
+    });
+    learner.finishes(Duration::from_secs(240));
+    for process in [&mut env, &mut replay, &mut evaluator, &mut actor] {
+        process.finishes(Duration::from_secs(30));
+    }
+    let progress = std::fs::read_to_string(runs.join(run).join("progress.txt")).unwrap();
+    let last = progress.lines().last().unwrap();
+    let steps_column = progress.lines().next().unwrap().split('\t').position(|c| c == "TotalEnvInteracts").unwrap();
+    assert_eq!(last.split('\t').nth(steps_column).unwrap().parse::<f64>().unwrap(), 60000.0, "{progress}");
 }
 
 #[test]

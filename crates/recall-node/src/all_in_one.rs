@@ -13,6 +13,7 @@ use tracing::{error, info};
 use zenoh::Wait;
 
 use crate::connection::{Connection, Mode};
+use crate::recorder::FirstEpoch;
 use crate::wire::{Role, RunContext, StopSignal, zenoh_error};
 use crate::{actor, env_server, evaluator, learner, recorder, replay};
 
@@ -45,7 +46,7 @@ pub fn train(
         for index in 0..actors {
             roles.push(spawn(scope, c, format!("actor{index}"), move || actor::run(c, index)));
         }
-        let records = recorder::record(c, run_dir.as_mut(), observer);
+        let records = recorder::record(c, run_dir.as_mut(), FirstEpoch::One, observer);
         let _ = c.broadcast_stop("the run is over");
         c.stop.stop();
         let failures: Vec<anyhow::Error> =

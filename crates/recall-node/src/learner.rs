@@ -59,8 +59,7 @@ pub fn run(context: &RunContext, id: &str, checkpoint: Option<PathBuf>, resume: 
         context,
         metrics: MetricsOut::new(context, Role::Learner, id),
         limiter: RateLimiter::new(config),
-        // Versions keep rising across a restart, so actors take the resumed learner's.
-        version: agent.updates(),
+        version: first_version(),
         batches: agent.updates(),
         agent,
         latest,
@@ -204,6 +203,13 @@ impl Learner<'_> {
         }
         Ok(())
     }
+}
+
+/// Versions rise by one per snapshot from the learner's start time in seconds times 2^32,
+/// so a restarted learner's snapshots are newer than any its predecessor published.
+fn first_version() -> u64 {
+    let seconds = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
+    seconds << 32
 }
 
 /// Keeps up to `node.prefetch` batches waiting; asks again after a "not yet".

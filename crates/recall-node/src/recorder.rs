@@ -30,10 +30,20 @@ struct Tested {
     lengths: Vec<u32>,
 }
 
+/// Where the recorder's first row is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FirstEpoch {
+    /// A new run: epoch 1.
+    One,
+    /// A restarted recorder (the learner resumed): the first epoch that ends from now on.
+    NextToEnd,
+}
+
 /// Records until the last epoch's row is written or the run is stopped; returns the rows.
 pub fn record(
     context: &RunContext,
     mut run_dir: Option<&mut RunDir>,
+    first: FirstEpoch,
     observer: &mut dyn Observer,
 ) -> anyhow::Result<Vec<EpochRecord>> {
     let (sender, inbox) = channel();
@@ -55,6 +65,7 @@ pub fn record(
     let mut tested: BTreeMap<u64, Tested> = BTreeMap::new();
     let mut records = Vec::new();
     let mut next = 1u64;
+    let mut waiting_for_first = first == FirstEpoch::NextToEnd;
     while !context.stop.is_stopped() {
         let Ok(bytes) = inbox.recv_timeout(Duration::from_millis(100)) else { continue };
         let metric = match Metric::from_json(&bytes) {
@@ -86,6 +97,9 @@ pub fn record(
                 reports.iter().for_each(|r| epoch_stats.update(&update_report(r)));
             }
             MetricBody::Epoch { epoch, env_steps, train_returns, train_lengths, last, .. } => {
+                if std::mem::take(&mut waiting_for_first) {
+                    next = epoch;
+                }
                 progress.steps = env_steps as usize;
                 closed.insert(epoch, Closed { env_steps, train_returns, train_lengths, last });
             }

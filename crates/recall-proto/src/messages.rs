@@ -248,7 +248,8 @@ impl BatchMsg {
 /// Learner → actors (`params/actor`): the actor network as safetensors.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ParamSnapshot {
-    /// Increases by one with every snapshot the learner publishes (0 = initial).
+    /// Increases by one with every snapshot the learner publishes, from the learner's start
+    /// time in Unix seconds × 2^32, so a restarted learner's snapshots are newer.
     pub version: u64,
     /// Critic updates the learner had applied.
     pub updates: u64,

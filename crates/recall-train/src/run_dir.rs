@@ -35,6 +35,21 @@ impl RunDir {
         Ok(Self { path: path.to_path_buf(), progress, metrics })
     }
 
+    /// Opens an existing run directory to go on with it (a restarted learner): the
+    /// progress table and the metrics log are appended to, the config is left as it was.
+    pub fn reopen(path: &Path, config: &RunConfig) -> std::io::Result<Self> {
+        let progress_path = path.join("progress.txt");
+        if !progress_path.exists() {
+            return Self::create(path, config);
+        }
+        let append = |name: &str| OpenOptions::new().append(true).open(path.join(name));
+        Ok(Self {
+            path: path.to_path_buf(),
+            progress: BufWriter::new(append("progress.txt")?),
+            metrics: BufWriter::new(OpenOptions::new().create(true).append(true).open(path.join("metrics.jsonl"))?),
+        })
+    }
+
     pub fn checkpoint_path(&self) -> PathBuf {
         self.path.join("checkpoints").join("latest.safetensors")
     }

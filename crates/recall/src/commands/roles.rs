@@ -6,6 +6,7 @@
 
 use anyhow::Context;
 use recall_config::RunConfig;
+use recall_node::recorder::FirstEpoch;
 use recall_node::{Connection, Mode, RunContext, StopSignal, actor, env_server, evaluator, learner, recorder, replay};
 use recall_train::RunDir;
 use tracing::info;
@@ -56,12 +57,14 @@ pub fn run(command: RoleCommand) -> anyhow::Result<()> {
         RoleCommand::Evaluator { id, .. } => evaluator::run(&context, id),
         RoleCommand::Learner { id, runs_dir, resume, .. } => {
             let path = runs_dir.join(&run);
-            let mut run_dir = RunDir::create(&path, &context.config)
-                .with_context(|| format!("creating run directory {}", path.display()))?;
+            let run_dir =
+                if *resume { RunDir::reopen(&path, &context.config) } else { RunDir::create(&path, &context.config) };
+            let mut run_dir = run_dir.with_context(|| format!("opening run directory {}", path.display()))?;
+            let first = if *resume { FirstEpoch::NextToEnd } else { FirstEpoch::One };
             let checkpoint = Some(run_dir.checkpoint_path());
             std::thread::scope(|scope| {
                 let learning = scope.spawn(|| learner::run(&context, id, checkpoint, *resume));
-                let records = recorder::record(&context, Some(&mut run_dir), &mut QuietLog);
+                let records = recorder::record(&context, Some(&mut run_dir), first, &mut QuietLog);
                 context.broadcast_stop("the run is over")?;
                 context.stop.stop();
                 learning.join().expect("the learner thread panicked")?;
