@@ -132,6 +132,18 @@ fn field(metric: Option<&Value>, name: &str) -> u64 {
     metric.and_then(|m| m[name].as_u64()).unwrap_or(0)
 }
 
+/// `recall <name…> --run <run>` as a client of the router at `endpoint`, with `--set`
+/// for each of `sets`, then `extra`.
+fn role_args(name: &str, run: &str, endpoint: &str, sets: &[&str], extra: &[&str]) -> Vec<String> {
+    let mut args: Vec<String> = name.split(' ').map(String::from).collect();
+    args.extend(["--run", run, "--mode", "client", "--connect", endpoint].map(String::from));
+    for set in sets {
+        args.extend(["--set".into(), set.to_string()]);
+    }
+    args.extend(extra.iter().map(|s| s.to_string()));
+    args
+}
+
 /// The Python interpreter of a venv with eclipse-zenoh: `RECALL_PYTHON`, or one made
 /// under `target/` on first use.
 fn python_with_zenoh() -> PathBuf {
@@ -157,38 +169,30 @@ fn separate_processes_train_and_survive_a_killed_actor_and_garbage() {
     let run = "distributed";
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let connect: Vec<String> = ["--mode", "client", "--connect", &endpoint].map(String::from).into();
-    let role = |name: &str, extra: &[&str]| -> Vec<String> {
-        let mut args: Vec<String> = name.split(' ').map(String::from).collect();
-        args.extend(["--run".into(), run.into()]);
-        args.extend(connect.iter().cloned());
-        for set in [
-            "task=\"Pendulum\"",
-            "algo.history_length=2",
-            "network.memory_pre=[16]",
-            "network.memory_size=16",
-            "network.current=[16]",
-            "network.integrate=[16]",
-            "network.mlp=[32, 32]",
-            "train.schedule=\"async\"",
-            // Long enough that the kill below lands while transitions are still stored.
-            "train.total_steps=100000",
-            "train.start_steps=1000",
-            "train.update_after=500",
-            "train.steps_per_epoch=20000",
-            "train.test_episodes=2",
-            "replay.samples_per_insert=0.04",
-            "replay.rate_tolerance=100",
-            "node.actors=2",
-            "node.params_every=20",
-            // Every step reaches the replay server at once, so a killed actor's episode
-            // always has stored steps to mark truncated.
-            "node.chunk_size=1",
-        ] {
-            args.extend(["--set".into(), set.into()]);
-        }
-        args.extend(extra.iter().map(|s| s.to_string()));
-        args
-    };
+    let sets = [
+        "task=\"Pendulum\"",
+        "algo.history_length=2",
+        "network.memory_pre=[16]",
+        "network.memory_size=16",
+        "network.current=[16]",
+        "network.integrate=[16]",
+        "network.mlp=[32, 32]",
+        "train.schedule=\"async\"",
+        // Long enough that the kill below lands while transitions are still stored.
+        "train.total_steps=100000",
+        "train.start_steps=1000",
+        "train.update_after=500",
+        "train.steps_per_epoch=20000",
+        "train.test_episodes=2",
+        "replay.samples_per_insert=0.04",
+        "replay.rate_tolerance=100",
+        "node.actors=2",
+        "node.params_every=20",
+        // Every step reaches the replay server at once, so a killed actor's episode
+        // always has stored steps to mark truncated.
+        "node.chunk_size=1",
+    ];
+    let role = |name: &str, extra: &[&str]| role_args(name, run, &endpoint, &sets, extra);
     let router = Process::recall(dir, "router", &["router".into(), "--listen".into(), endpoint.clone()]);
     std::thread::sleep(Duration::from_millis(500));
     let watch_args: Vec<String> =
@@ -303,27 +307,20 @@ fn a_restarted_learner_resumes_from_its_checkpoint() {
     let dir = dir.path();
     let run = "restart";
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let role = |name: &str, extra: &[&str]| -> Vec<String> {
-        let mut args: Vec<String> = name.split(' ').map(String::from).collect();
-        args.extend(["--run", run, "--mode", "client", "--connect", &endpoint].map(String::from));
-        for set in [
-            "task=\"Pendulum\"",
-            "algo.name=\"td3\"",
-            "network.mlp=[32, 32]",
-            "train.schedule=\"async\"",
-            "train.total_steps=60000",
-            "train.start_steps=500",
-            "train.update_after=500",
-            "train.steps_per_epoch=6000",
-            "train.test_episodes=1",
-            "replay.samples_per_insert=0.1",
-            "replay.rate_tolerance=100",
-        ] {
-            args.extend(["--set".into(), set.into()]);
-        }
-        args.extend(extra.iter().map(|s| s.to_string()));
-        args
-    };
+    let sets = [
+        "task=\"Pendulum\"",
+        "algo.name=\"td3\"",
+        "network.mlp=[32, 32]",
+        "train.schedule=\"async\"",
+        "train.total_steps=60000",
+        "train.start_steps=500",
+        "train.update_after=500",
+        "train.steps_per_epoch=6000",
+        "train.test_episodes=1",
+        "replay.samples_per_insert=0.1",
+        "replay.rate_tolerance=100",
+    ];
+    let role = |name: &str, extra: &[&str]| role_args(name, run, &endpoint, &sets, extra);
     let runs = dir.join("runs");
     let runs_arg = runs.display().to_string();
     let _router = Process::recall(dir, "router", &["router".into(), "--listen".into(), endpoint.clone()]);

@@ -272,20 +272,8 @@ impl<'a> Worker<'a> {
 
     fn push(&mut self, record: &StepRecord) {
         let version = self.version();
-        let chunk = self.chunk.get_or_insert_with(|| TransitionChunk {
-            actor: self.id.clone(),
-            episode: record.episode,
-            params_version: version,
-            obs_dim: record.obs.len() as u32,
-            act_dim: record.act.len() as u32,
-            obs: Vec::new(),
-            act: Vec::new(),
-            reward: Vec::new(),
-            next_obs: Vec::new(),
-            terminated: Vec::new(),
-            truncated: Vec::new(),
-            episode_end: None,
-            cut_short: false,
+        let chunk = self.chunk.get_or_insert_with(|| {
+            TransitionChunk::empty(&self.id, record.episode, version, record.obs.len(), record.act.len())
         });
         chunk.params_version = version;
         chunk.obs.extend_from_slice(&record.obs);
@@ -305,21 +293,8 @@ impl<'a> Worker<'a> {
 
     /// Sends what the episode has and marks its last stored transition truncated.
     fn cut_short(&mut self, episode: u64) -> anyhow::Result<()> {
-        let mut chunk = self.chunk.take().unwrap_or_else(|| TransitionChunk {
-            actor: self.id.clone(),
-            episode,
-            params_version: self.version(),
-            obs_dim: 0,
-            act_dim: 0,
-            obs: Vec::new(),
-            act: Vec::new(),
-            reward: Vec::new(),
-            next_obs: Vec::new(),
-            terminated: Vec::new(),
-            truncated: Vec::new(),
-            episode_end: None,
-            cut_short: false,
-        });
+        let mut chunk =
+            self.chunk.take().unwrap_or_else(|| TransitionChunk::empty(&self.id, episode, self.version(), 0, 0));
         chunk.cut_short = true;
         self.context.put_bulk(&self.context.keys.replay_insert(), &chunk)
     }

@@ -156,6 +156,25 @@ pub struct EpisodeSummary {
 }
 
 impl TransitionChunk {
+    /// A chunk with no transitions yet, of `actor`'s episode `episode`.
+    pub fn empty(actor: &str, episode: u64, params_version: u64, obs_dim: usize, act_dim: usize) -> Self {
+        Self {
+            actor: actor.to_string(),
+            episode,
+            params_version,
+            obs_dim: obs_dim as u32,
+            act_dim: act_dim as u32,
+            obs: Vec::new(),
+            act: Vec::new(),
+            reward: Vec::new(),
+            next_obs: Vec::new(),
+            terminated: Vec::new(),
+            truncated: Vec::new(),
+            episode_end: None,
+            cut_short: false,
+        }
+    }
+
     /// Transitions in the chunk.
     pub fn len(&self) -> usize {
         self.reward.len()

@@ -189,7 +189,6 @@ pub fn replay(seconds: f64, actors: usize) -> anyhow::Result<()> {
     let context = RunContext::new(session, run, config, StopSignal::default())?;
     wait_until_alive(&context, &[Role::Replay]);
     let stop = Arc::new(AtomicBool::new(false));
-    let sent = Arc::new(AtomicU64::new(0));
     let inserted = Arc::new(AtomicU64::new(0));
     let watcher = {
         let inserted = inserted.clone();
@@ -208,7 +207,7 @@ pub fn replay(seconds: f64, actors: usize) -> anyhow::Result<()> {
     };
     let latencies = std::thread::scope(|scope| -> anyhow::Result<Vec<Duration>> {
         for actor in 0..actors {
-            let (context, stop, sent, spec) = (&context, &stop, &sent, &spec);
+            let (context, stop, spec) = (&context, &stop, &spec);
             scope.spawn(move || {
                 let (o, a, n) = (spec.obs_dim, spec.act_dim, 50);
                 let mut episode = 0;
@@ -231,9 +230,11 @@ pub fn replay(seconds: f64, actors: usize) -> anyhow::Result<()> {
                             cut_short: false,
                         };
                         let _ = context.put_bulk(&context.keys.replay_insert(), &chunk);
-                        sent.fetch_add(n as u64, Ordering::Relaxed);
                     }
-                    let end = TransitionChunk { cut_short: true, ..empty_chunk(actor, episode) };
+                    let end = TransitionChunk {
+                        cut_short: true,
+                        ..TransitionChunk::empty(&format!("synthetic{actor}"), episode, 0, 0, 0)
+                    };
                     let _ = context.put_bulk(&context.keys.replay_insert(), &end);
                 }
             });
@@ -278,24 +279,6 @@ pub fn replay(seconds: f64, actors: usize) -> anyhow::Result<()> {
     println!("| sample batch 100, l = 5 | median {m:.0} µs, p99 {p99:.0} µs over {} samples |", latencies.len());
     drop(watcher);
     context.session.close().wait().map_err(|e| anyhow::anyhow!("{e}"))
-}
-
-fn empty_chunk(actor: usize, episode: u64) -> TransitionChunk {
-    TransitionChunk {
-        actor: format!("synthetic{actor}"),
-        episode,
-        params_version: 0,
-        obs_dim: 0,
-        act_dim: 0,
-        obs: Vec::new(),
-        act: Vec::new(),
-        reward: Vec::new(),
-        next_obs: Vec::new(),
-        terminated: Vec::new(),
-        truncated: Vec::new(),
-        episode_end: None,
-        cut_short: false,
-    }
 }
 
 pub fn broadcast(listeners: usize, rounds: usize) -> anyhow::Result<()> {
