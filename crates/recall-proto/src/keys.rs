@@ -29,11 +29,6 @@ impl Keys {
         &self.run
     }
 
-    /// `recall/<run>`.
-    pub fn root(&self) -> &str {
-        &self.root
-    }
-
     /// Actor → env: [`EnvCommand`](crate::EnvCommand)s for one instance.
     pub fn env_command(&self, env_id: &str) -> String {
         format!("{}/env/{env_id}/action", self.root)
