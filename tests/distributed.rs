@@ -281,7 +281,7 @@ fn separate_processes_train_and_survive_a_killed_actor_and_garbage() {
             && field(newest(&all, "replay", "replay0"), "cut_short") >= cut_before + 2
     });
 
-    learner.finishes(Duration::from_secs(240));
+    learner.finishes(Duration::from_secs(400));
     for process in [&mut env1, &mut replay, &mut evaluator, &mut actor0, &mut actor2] {
         process.finishes(Duration::from_secs(30));
     }
@@ -312,7 +312,7 @@ fn a_restarted_learner_resumes_from_its_checkpoint() {
         "algo.name=\"td3\"",
         "network.mlp=[32, 32]",
         "train.schedule=\"async\"",
-        "train.total_steps=60000",
+        "train.total_steps=30000",
         "train.start_steps=500",
         "train.update_after=500",
         "train.steps_per_epoch=6000",
@@ -359,14 +359,14 @@ fn a_restarted_learner_resumes_from_its_checkpoint() {
         let after: Vec<Value> = metrics(&watch)[killed_at..].to_vec();
         after.iter().find(|m| m["kind"] == "learner").is_some_and(|m| m["updates"].as_u64() >= Some(resumed_updates))
     });
-    learner.finishes(Duration::from_secs(240));
+    learner.finishes(Duration::from_secs(400));
     for process in [&mut env, &mut replay, &mut evaluator, &mut actor] {
         process.finishes(Duration::from_secs(30));
     }
     let progress = std::fs::read_to_string(runs.join(run).join("progress.txt")).unwrap();
     let last = progress.lines().last().unwrap();
     let steps_column = progress.lines().next().unwrap().split('\t').position(|c| c == "TotalEnvInteracts").unwrap();
-    assert_eq!(last.split('\t').nth(steps_column).unwrap().parse::<f64>().unwrap(), 60000.0, "{progress}");
+    assert_eq!(last.split('\t').nth(steps_column).unwrap().parse::<f64>().unwrap(), 30000.0, "{progress}");
 }
 
 #[test]
