@@ -21,9 +21,18 @@ fn main() -> std::process::ExitCode {
         .init();
     match cli::run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
+        // `recall watch | head` and the like: the reader has all it wanted.
+        Err(error) if closed_pipe(&error) => std::process::ExitCode::SUCCESS,
         Err(error) => {
             eprintln!("error: {error:#}");
             std::process::ExitCode::FAILURE
         }
     }
+}
+
+/// Whether the command stopped because its standard output was closed by the reader.
+fn closed_pipe(error: &anyhow::Error) -> bool {
+    error.chain().any(|cause| {
+        cause.downcast_ref::<std::io::Error>().is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
 }

@@ -4,6 +4,7 @@
 //! continues the grid. The logic is in `recall_lab::{grid, runner}`.
 
 use std::collections::BTreeSet;
+use std::io::Write;
 use std::time::Duration;
 
 use anyhow::Context;
@@ -30,10 +31,11 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         out.display()
     );
     if args.dry_run {
+        let mut stdout = std::io::stdout().lock();
         for plan in &plans {
             let status = if state.finished.iter().any(|p| p.name == plan.name) { "finished" } else { "to run" };
             let command: Vec<String> = plan.train_args(&out).iter().map(|arg| shell_quoted(arg)).collect();
-            println!("{status}\t{}\trecall {}", plan.name, command.join(" "));
+            writeln!(stdout, "{status}\t{}\trecall {}", plan.name, command.join(" "))?;
         }
         return Ok(());
     }

@@ -1,6 +1,8 @@
 //! `recall watch --run NAME`: subscribes to a run's metrics (`recall/<run>/metrics/**`)
 //! and prints them as they arrive, one line each, until the learner reports the end.
 
+use std::io::Write;
+
 use recall_node::{Connection, Mode, StopSignal};
 use recall_proto::{Keys, Metric, MetricBody};
 use serde_json::Value;
@@ -16,6 +18,7 @@ pub fn run(run: &str, connection: &Connection, json: bool) -> anyhow::Result<()>
     let stop = StopSignal::default();
     shutdown::on_ctrl_c(stop.clone());
     eprintln!("watching {}", keys.all_metrics());
+    let mut out = std::io::stdout().lock();
     while !stop.is_stopped() {
         let Ok(Some(sample)) = subscriber.recv_timeout(std::time::Duration::from_millis(200)) else { continue };
         let bytes = sample.payload().to_bytes();
@@ -27,10 +30,11 @@ pub fn run(run: &str, connection: &Connection, json: bool) -> anyhow::Result<()>
             }
         };
         if json {
-            println!("{}", String::from_utf8_lossy(&bytes));
+            writeln!(out, "{}", String::from_utf8_lossy(&bytes))?;
         } else {
-            println!("{}", line(&metric)?);
+            writeln!(out, "{}", line(&metric)?)?;
         }
+        out.flush()?;
         if let MetricBody::Finished { .. } = metric.body {
             break;
         }
