@@ -58,7 +58,7 @@ impl Agent {
                 (Learner::Sac(Box::new(sac)), net)
             }
             Algorithm::LstmTd3 | Algorithm::Td3 | Algorithm::Td3Ow => {
-                let td3 = Td3::new(&config.algo, spec.clone(), scale, config.seed)?;
+                let td3 = Td3::new(&config.algo, spec.clone(), scale, config.seed, config.train.threads)?;
                 let net = PolicyNet::Deterministic(td3.acting_actor());
                 (Learner::Td3(Box::new(td3)), net)
             }

@@ -80,15 +80,17 @@ impl Adam {
         Self { lr: lr as f32, step: 0, slots }
     }
 
-    /// Steps every parameter that has a gradient in `grads`, or none if any result is not finite.
-    pub fn step(&mut self, grads: &GradStore) -> Result<Step, AlgoError> {
+    /// Steps every parameter that has a gradient in one of `grads`, or none if any result is
+    /// not finite. (Networks whose losses were backpropagated apart, as the critics on
+    /// threads of their own, bring a store each.)
+    pub fn step(&mut self, grads: &[&GradStore]) -> Result<Step, AlgoError> {
         let t = (self.step + 1) as i32;
         let step_size = self.lr / (1.0 - BETA1.powi(t));
         let inv_sqrt_c2 = 1.0 / (1.0 - BETA2.powi(t)).sqrt();
         let mut finite = true;
         for slot in &mut self.slots {
             slot.pending = false;
-            let Some(grad) = grads.get(slot.var.as_tensor()) else { continue };
+            let Some(grad) = grads.iter().find_map(|store| store.get(slot.var.as_tensor())) else { continue };
             slot.pending = true;
             let Slot { var, m, v, next_m, next_v, next_p, .. } = slot;
             let non_finite = with_host(var.as_tensor(), |p| {
@@ -259,7 +261,7 @@ mod tests {
         let var = p.iter().next().unwrap().1.clone();
         let grad_step = |adam: &mut Adam| {
             let loss = (var.as_tensor().sqr().unwrap() * 0.5).unwrap().sum_all().unwrap();
-            adam.step(&loss.backward().unwrap()).unwrap()
+            adam.step(&[&loss.backward().unwrap()]).unwrap()
         };
         assert_eq!(grad_step(&mut adam), Step::Applied);
         let p1 = values(&p)[0];
@@ -282,7 +284,7 @@ mod tests {
         // p0 gets a finite gradient, p1 a NaN one: neither may move.
         let loss = (vars[0].as_tensor().sum_all().unwrap() + (vars[1].as_tensor() * &nan).unwrap().sum_all().unwrap())
             .unwrap();
-        assert_eq!(adam.step(&loss.backward().unwrap()).unwrap(), Step::NonFinite);
+        assert_eq!(adam.step(&[&loss.backward().unwrap()]).unwrap(), Step::NonFinite);
         assert_eq!(values(&p), vec![2.0, 3.0]);
         assert_eq!(adam.step, 0);
         assert!(adam.slots.iter().all(|s| s.m.iter().all(|&m| m == 0.0)), "moments untouched");
@@ -308,10 +310,27 @@ impl PhaseTimes {
     }
 }
 
+/// `work` on every item, in order: on the calling thread alone, or with `threads` ≥ 2 each
+/// item past the first on a thread of its own while the calling thread takes the first.
+pub(crate) fn side_by_side<T: Sync, R: Send>(threads: usize, items: &[T], work: impl Fn(&T) -> R + Sync) -> Vec<R> {
+    if threads < 2 || items.len() < 2 {
+        return items.iter().map(&work).collect();
+    }
+    std::thread::scope(|scope| {
+        let work = &work;
+        let others: Vec<_> = items[1..].iter().map(|item| scope.spawn(move || work(item))).collect();
+        let mut results = vec![work(&items[0])];
+        results.extend(
+            others.into_iter().map(|other| other.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic))),
+        );
+        results
+    })
+}
+
 /// Backpropagates `loss` and steps `opt` with the gradients, timing both phases.
 pub(crate) fn backward_and_step(opt: &mut Adam, loss: &Tensor, phases: &mut PhaseTimes) -> Result<Step, AlgoError> {
     let clock = Instant::now();
     let grads = loss.backward()?;
     phases.backward += clock.elapsed();
-    phases.optimiser(|| opt.step(&grads))
+    phases.optimiser(|| opt.step(&[&grads]))
 }

@@ -9,7 +9,14 @@
 //!
 //! The networks (recurrent, MLP, or MLP on an observation window) come from the
 //! [`NetSpec`]; the update does not depend on them.
+//!
+//! With `train.threads` ≥ 2 the two critics (their targets, then their losses and gradients)
+//! run side by side on threads of their own. The numbers do not change: each critic's
+//! gradients are its own loss's, backpropagated apart either way.
 
+use std::time::{Duration, Instant};
+
+use candle_core::backprop::GradStore;
 use candle_core::{Device, Tensor};
 use candle_nn::VarBuilder;
 use rand_chacha::ChaCha8Rng;
@@ -19,7 +26,7 @@ use recall_nn::{ActionScale, Actor, Checkpoint, Critic, NetSpec, Observation, Va
 use recall_replay::Batch;
 
 use crate::networks::{Stream, Target, Trained, matrix, min_in_place, observations};
-use crate::optim::{Adam, PhaseTimes, Step, backward_and_step, polyak};
+use crate::optim::{Adam, PhaseTimes, Step, backward_and_step, polyak, side_by_side};
 use crate::{AlgoError, UpdateReport};
 
 /// The hyperparameters of the update.
@@ -46,12 +53,20 @@ pub(crate) struct Td3 {
     critic_opt: Adam,
     /// Critic updates applied; the actor steps when it is a multiple of `policy_delay`.
     updates: u64,
+    /// Threads the critics may use side by side (`train.threads`).
+    threads: usize,
 }
 
 const CRITICS: [(&str, Stream); 2] = [("critic1", Stream::Critic1), ("critic2", Stream::Critic2)];
 
 impl Td3 {
-    pub(crate) fn new(algo: &AlgoConfig, spec: NetSpec, scale: ActionScale, seed: u64) -> Result<Self, AlgoError> {
+    pub(crate) fn new(
+        algo: &AlgoConfig,
+        spec: NetSpec,
+        scale: ActionScale,
+        seed: u64,
+        threads: usize,
+    ) -> Result<Self, AlgoError> {
         let build_actor = |vb: VarBuilder| Actor::new(&spec, scale.clone(), vb);
         let build_critic = |vb: VarBuilder| Critic::new(&spec, vb);
         let actor = Trained::new(seed, Stream::Actor, "actor", build_actor)?;
@@ -76,7 +91,7 @@ impl Td3 {
             target_noise: algo.target_noise as f32,
             noise_clip: algo.noise_clip as f32,
         };
-        Ok(Self { spec, settings, scale, actor, actor_targ, critics, actor_opt, critic_opt, updates: 0 })
+        Ok(Self { spec, settings, scale, actor, actor_targ, critics, actor_opt, critic_opt, updates: 0, threads })
     }
 
     pub(crate) fn updates(&self) -> u64 {
@@ -111,16 +126,16 @@ impl Td3 {
         let y = self.target(batch, &o2, rng)?;
         let y = Tensor::from_vec(y, b, &Device::Cpu)?;
 
-        // Critic loss: sum over critics of mean (Q_j(o, a, h) - y)².
-        let valued = self.critics.iter().map(|(c, _)| c.net.forward(&o, &a)).collect::<Result<Vec<_>, _>>()?;
-        let mse = |v: &Valued| (&v.q - &y)?.sqr()?.mean_all();
-        let mut loss_q = mse(&valued[0])?;
-        for v in &valued[1..] {
-            loss_q = (loss_q + mse(v)?)?;
-        }
-        let mut report = UpdateReport { loss_q: loss_q.to_scalar()?, ..UpdateReport::default() };
+        // Critic loss: sum over critics of mean (Q_j(o, a, h) - y)², each critic's part
+        // backpropagated on its own (its gradients depend on its part alone).
+        let losses = side_by_side(self.threads, &self.critics, |(critic, _)| CriticLoss::of(critic, &o, &a, &y));
+        let losses = losses.into_iter().collect::<Result<Vec<_>, _>>()?;
+        let mut report = UpdateReport { loss_q: losses.iter().map(|part| part.mse).sum(), ..UpdateReport::default() };
+        let valued: Vec<Valued> = losses.iter().map(|part| part.valued.clone()).collect();
         report.record_critics(&valued)?;
-        if !report.loss_q.is_finite() || backward_and_step(&mut self.critic_opt, &loss_q, phases)? == Step::NonFinite {
+        phases.backward += CriticLoss::backward_time(&losses, self.threads);
+        let grads: Vec<&GradStore> = losses.iter().map(|part| &part.grads).collect();
+        if !report.loss_q.is_finite() || phases.optimiser(|| self.critic_opt.step(&grads))? == Step::NonFinite {
             report.skipped_non_finite = true;
             return Ok(report);
         }
@@ -166,9 +181,12 @@ impl Td3 {
             a2 = (&a2 + Tensor::from_vec(eps, a2.shape(), a2.device())?)?;
         }
         let a2 = self.scale.clamp(&a2)?;
+        let targets = side_by_side(self.threads, &self.critics, |(_, target)| {
+            Ok::<_, AlgoError>(target.net.forward(o2, &a2)?.q.to_vec1::<f32>()?)
+        });
         let mut q_next = vec![f32::INFINITY; batch.batch_size];
-        for (_, target) in &self.critics {
-            min_in_place(&mut q_next, &target.net.forward(o2, &a2)?.q.to_vec1::<f32>()?);
+        for q in targets {
+            min_in_place(&mut q_next, &q?);
         }
         Ok(td_target(&batch.rew, &batch.terminated, &q_next, s.gamma))
     }
@@ -214,6 +232,33 @@ impl Td3 {
             all.extend([&critic.params, &target.params]);
         }
         all
+    }
+}
+
+/// One critic's part of the critic loss, with its gradients.
+struct CriticLoss {
+    valued: Valued,
+    /// `mean (Q_j(o, a, h) - y)²`.
+    mse: f32,
+    grads: GradStore,
+    backward: Duration,
+}
+
+impl CriticLoss {
+    fn of(critic: &Trained<Critic>, o: &Observation, a: &Tensor, y: &Tensor) -> Result<Self, AlgoError> {
+        let valued = critic.net.forward(o, a)?;
+        let mse = (&valued.q - y)?.sqr()?.mean_all()?;
+        let clock = Instant::now();
+        let grads = mse.backward()?;
+        let backward = clock.elapsed();
+        Ok(Self { valued, mse: mse.to_scalar()?, grads, backward })
+    }
+
+    /// The wall time of the critics' backward passes: their sum on one thread, the longest
+    /// side by side.
+    fn backward_time(parts: &[Self], threads: usize) -> Duration {
+        let times = parts.iter().map(|part| part.backward);
+        if threads > 1 { times.max().unwrap_or_default() } else { times.sum() }
     }
 }
 

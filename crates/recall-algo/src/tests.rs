@@ -240,6 +240,23 @@ fn the_same_seed_gives_bitwise_the_same_training() {
     }
 }
 
+#[test]
+fn critics_side_by_side_train_exactly_as_one_after_the_other() {
+    for algo in [Algorithm::LstmTd3, Algorithm::Td3] {
+        let one_thread = config(algo, 3);
+        let two_threads = RunConfig {
+            train: recall_config::TrainConfig { threads: 2, ..one_thread.train.clone() },
+            ..one_thread.clone()
+        };
+        let (mut one, mut two) = (agent(&one_thread), agent(&two_threads));
+        for k in 0..4 {
+            let b = batch(60 + k, 3);
+            assert_eq!(one.update(&b).unwrap(), two.update(&b).unwrap(), "{algo:?}");
+        }
+        assert_eq!(values(&one.all_params()), values(&two.all_params()), "{algo:?}");
+    }
+}
+
 fn act_both(agent: &Agent, policy: Option<&Policy>, seed: u64) -> (Vec<f32>, Vec<f32>) {
     let b = batch(seed, 3);
     let (obs, hist_obs, hist_act, len) = (&b.obs[..O], &b.hist_obs[..3 * O], &b.hist_act[..3 * A], b.hist_len[0]);

@@ -138,7 +138,8 @@ pub struct TrainConfig {
     /// Episodes are cut (truncated) at this length, or at the task's own limit if shorter.
     pub max_episode_steps: usize,
     pub schedule: Schedule,
-    /// Threads for the learner's tensor maths.
+    /// Threads of one learner update: with 2 or more, the two critics of the TD3 family
+    /// run side by side (each matrix product stays on one thread).
     pub threads: usize,
     /// Write a checkpoint every this many epochs (0 = only at the end).
     pub checkpoint_every: usize,

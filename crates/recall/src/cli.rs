@@ -225,6 +225,9 @@ pub enum BenchCommand {
         /// Measure one case in this process (used by the full run, one child per case).
         #[arg(long)]
         case: Option<String>,
+        /// The case's `train.threads` (with --case).
+        #[arg(long, default_value_t = 1, requires = "case")]
+        threads: usize,
     },
 }
 
@@ -305,10 +308,10 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Table(args) => commands::table::run(args),
         Command::Plot(args) => commands::plot::run(args),
         Command::Eval(args) => commands::eval::run(args),
-        Command::Bench(BenchCommand::Learner { seconds, case: Some(case) }) => {
-            commands::bench::learner_case(&case, seconds)
+        Command::Bench(BenchCommand::Learner { seconds, case: Some(case), threads }) => {
+            commands::bench::learner_case(&case, seconds, threads)
         }
-        Command::Bench(BenchCommand::Learner { seconds, case: None }) => commands::bench::learner(seconds),
+        Command::Bench(BenchCommand::Learner { seconds, case: None, .. }) => commands::bench::learner(seconds),
         Command::Bench(BenchCommand::Step { steps }) => commands::bench_net::step(steps),
         Command::Bench(BenchCommand::Replay { seconds, actors }) => commands::bench_net::replay(seconds, actors),
         Command::Bench(BenchCommand::Broadcast { listeners, rounds }) => {

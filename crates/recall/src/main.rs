@@ -10,6 +10,7 @@ use std::io::IsTerminal;
 use clap::Parser;
 
 fn main() -> std::process::ExitCode {
+    matrix_products_on_one_thread();
     let cli = cli::Cli::parse();
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -35,4 +36,17 @@ fn closed_pipe(error: &anyhow::Error) -> bool {
     error.chain().any(|cause| {
         cause.downcast_ref::<std::io::Error>().is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
     })
+}
+
+/// Candle splits each matrix product over `RAYON_NUM_THREADS` threads (all cores when
+/// unset); at the paper's sizes the split costs more than it saves (docs/benchmarks.md), so
+/// products run on one thread and `train.threads` parallelises the update instead. A value
+/// the user exported wins.
+#[allow(unsafe_code)]
+fn matrix_products_on_one_thread() {
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        // SAFETY: the first thing `main` does; no other thread exists yet to read the
+        // environment.
+        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
+    }
 }

@@ -3,8 +3,9 @@
 //! l = 0, 1, 3, 5 and for TD3, on 1 and 2 threads, with the share of time spent in
 //! forward passes, backward passes and the optimiser.
 //!
-//! Candle reads its thread count from `RAYON_NUM_THREADS` when a process starts its
-//! pools, so each case runs in a child process of its own (`--case`, `--threads`).
+//! The threads are `train.threads`: with 2 the two critics run side by side, each matrix
+//! product on one thread. Each case runs in a child process of its own (`--case`,
+//! `--threads`), so one case's threads and caches do not colour the next.
 
 use std::process::Command;
 use std::time::{Duration, Instant};
@@ -47,7 +48,7 @@ pub fn learner(seconds: f64) -> anyhow::Result<()> {
         for threads in [1, 2] {
             let out = Command::new(&exe)
                 .args(["bench", "learner", "--case", name, "--seconds", &seconds.to_string()])
-                .env("RAYON_NUM_THREADS", threads.to_string())
+                .args(["--threads", &threads.to_string()])
                 .output()
                 .context("running a benchmark case")?;
             if !out.status.success() {
@@ -68,7 +69,7 @@ pub fn learner(seconds: f64) -> anyhow::Result<()> {
 }
 
 /// Measures one case in this process and prints its result as JSON.
-pub fn learner_case(case: &str, seconds: f64) -> anyhow::Result<()> {
+pub fn learner_case(case: &str, seconds: f64, threads: usize) -> anyhow::Result<()> {
     let Some(&(_, algo, history_length)) = CASES.iter().find(|(name, _, _)| *name == case) else {
         let known: Vec<&str> = CASES.iter().map(|c| c.0).collect();
         bail!("unknown benchmark case `{case}`; known: {}", known.join(", "));
@@ -76,6 +77,7 @@ pub fn learner_case(case: &str, seconds: f64) -> anyhow::Result<()> {
     let mut config = RunConfig::default();
     config.algo.name = algo;
     config.algo.history_length = history_length;
+    config.train.threads = threads;
     let mut agent = Agent::new(&config, OBS, ACT, &ActionBounds::symmetric(ACT, 1.0))?;
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let batches: Vec<Batch> =

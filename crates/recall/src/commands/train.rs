@@ -23,7 +23,6 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         Some(path) => RunConfig::load(Some(path), &args.overrides)?,
         None => RunConfig::from_toml("configs/default.toml (built in)", DEFAULT_CONFIG, &args.overrides)?,
     };
-    limit_tensor_threads(config.train.threads);
     let name = args.run_name.clone().unwrap_or_else(|| default_run_name(&config));
     let path = args.runs_dir.join(&name);
     let run_dir =
@@ -52,15 +51,6 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     let last = records.last().and_then(EpochRecord::average_test_return).unwrap_or(f64::NAN);
     println!("done: last average test return {last:.1}, best {best:.1}; see {}/progress.txt", path.display());
     Ok(())
-}
-
-/// Candle reads its thread count from `RAYON_NUM_THREADS` at every matrix product, so
-/// `train.threads` is applied through that variable.
-#[allow(unsafe_code)]
-fn limit_tensor_threads(threads: usize) {
-    // SAFETY: called before the trainer, the progress bar or anything else starts a
-    // thread, so no other thread can be reading the environment.
-    unsafe { std::env::set_var("RAYON_NUM_THREADS", threads.to_string()) };
 }
 
 /// `<exp_name>_<task>_s<seed>`, with the task name made safe for a path and a Zenoh key.
