@@ -11,6 +11,8 @@ use clap::Parser;
 
 fn main() -> std::process::ExitCode {
     matrix_products_on_one_thread();
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    keep_tensor_buffers_on_the_heap();
     let cli = cli::Cli::parse();
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -48,5 +50,22 @@ fn matrix_products_on_one_thread() {
         // SAFETY: the first thing `main` does; no other thread exists yet to read the
         // environment.
         unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
+    }
+}
+
+/// Candle makes a new buffer for every tensor of an update, many of them hundreds of kB at
+/// batch 100 with histories. glibc serves blocks that size from fresh `mmap`s and unmaps
+/// them when freed, so every update page-faults its buffers in again, and two update
+/// threads queue on the kernel's memory map. Heap blocks up to 32 MiB that stay mapped
+/// made LSTM-TD3(5) updates 1.1× faster on one thread and 1.1–1.3× on two, TD3's 1.3×
+/// (docs/benchmarks.md).
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+#[allow(unsafe_code)]
+fn keep_tensor_buffers_on_the_heap() {
+    // SAFETY: mallopt only changes the allocator's thresholds; it runs first in `main`,
+    // before any other thread exists.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 512 << 20);
     }
 }
