@@ -324,4 +324,21 @@ mod tests {
         let twice = "algos = [\"td3.toml\", \"td3.toml\"]\ntasks = [\"Pendulum\"]\nseeds = [0]\n";
         assert!(expand_text(dir.path(), twice).unwrap_err().to_string().contains("share the directory"));
     }
+
+    /// Every grid the repository ships (`configs/experiments/`) loads, so a renamed algorithm
+    /// config or a mistyped key shows up here rather than hours into a grid.
+    #[test]
+    fn every_shipped_grid_loads() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/experiments");
+        let mut grids = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|ext| ext == "toml") {
+                let plans = load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                assert!(!plans.is_empty(), "{}", path.display());
+                grids += 1;
+            }
+        }
+        assert!(grids >= 6, "found {grids} grids in {}", dir.display());
+    }
 }
