@@ -327,6 +327,24 @@ pub(crate) fn side_by_side<T: Sync, R: Send>(threads: usize, items: &[T], work: 
     })
 }
 
+/// `first` and `second`: one after the other, or with `threads` ≥ 2 the second on a thread
+/// of its own while the calling thread does the first.
+pub(crate) fn beside<A: Send, B: Send>(
+    threads: usize,
+    first: impl FnOnce() -> A + Send,
+    second: impl FnOnce() -> B + Send,
+) -> (A, B) {
+    if threads < 2 {
+        let a = first();
+        return (a, second());
+    }
+    std::thread::scope(|scope| {
+        let other = scope.spawn(second);
+        let a = first();
+        (a, other.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic)))
+    })
+}
+
 /// Backpropagates `loss` and steps `opt` with the gradients, timing both phases.
 pub(crate) fn backward_and_step(opt: &mut Adam, loss: &Tensor, phases: &mut PhaseTimes) -> Result<Step, AlgoError> {
     let clock = Instant::now();

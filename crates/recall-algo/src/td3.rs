@@ -26,7 +26,7 @@ use recall_nn::{ActionScale, Actor, Checkpoint, Critic, NetSpec, Observation, Va
 use recall_replay::Batch;
 
 use crate::networks::{Stream, Target, Trained, matrix, min_in_place, observations};
-use crate::optim::{Adam, PhaseTimes, Step, backward_and_step, polyak, side_by_side};
+use crate::optim::{Adam, PhaseTimes, Step, backward_and_step, beside, polyak, side_by_side};
 use crate::{AlgoError, UpdateReport};
 
 /// The hyperparameters of the update.
@@ -122,9 +122,16 @@ impl Td3 {
         let (o, o2) = observations(&self.spec, batch)?;
         let a = matrix(&batch.act, b, act_dim)?;
 
-        // y = r + γ (1 - terminated) min_j Q_j^-(o', a~, h')
-        let y = self.target(batch, &o2, rng)?;
-        let y = Tensor::from_vec(y, b, &Device::Cpu)?;
+        // y = r + γ (1 - terminated) min_j Q_j^-(o', a~, h'). When this update will step the
+        // actor, the actor's forward pass mu(o, h) runs beside it (its parameters do not change
+        // before the actor step).
+        let actor_due = (self.updates + 1).is_multiple_of(s.policy_delay);
+        let (y, acted) = beside(
+            self.threads,
+            || self.target(batch, &o2, rng),
+            || actor_due.then(|| self.actor.net.forward(&o)).transpose(),
+        );
+        let (y, acted) = (Tensor::from_vec(y?, b, &Device::Cpu)?, acted?);
 
         // Critic loss: sum over critics of mean (Q_j(o, a, h) - y)², each critic's part
         // backpropagated on its own (its gradients depend on its part alone).
@@ -140,13 +147,12 @@ impl Td3 {
             return Ok(report);
         }
         self.updates += 1;
-        if !self.updates.is_multiple_of(s.policy_delay) {
+        let Some(acted) = acted else {
             return Ok(report);
-        }
+        };
 
         // Actor loss: -mean Q_1(o, mu(o, h), h). Only the actor's parameters step here, so the
         // critic runs through its frozen view and records no gradient for its own parameters.
-        let acted = self.actor.net.forward(&o)?;
         let q_pi = self.critics[0].0.frozen.forward(&o, &acted.action)?.q;
         let loss_pi = q_pi.mean_all()?.neg()?;
         let loss_pi_value: f32 = loss_pi.to_scalar()?;

@@ -57,7 +57,7 @@ fn matrix_products_on_one_thread() {
 /// batch 100 with histories. glibc serves blocks that size from fresh `mmap`s and unmaps
 /// them when freed, so every update page-faults its buffers in again, and two update
 /// threads queue on the kernel's memory map. Heap blocks up to 32 MiB that stay mapped
-/// made LSTM-TD3(5) updates 1.1× faster on one thread and 1.1–1.3× on two, TD3's 1.3×
+/// made LSTM-TD3(5) updates on two threads 1.1× faster and TD3's on one 1.3×
 /// (docs/benchmarks.md).
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
 #[allow(unsafe_code)]
