@@ -310,21 +310,12 @@ impl PhaseTimes {
     }
 }
 
-/// `work` on every item, in order: on the calling thread alone, or with `threads` ≥ 2 each
-/// item past the first on a thread of its own while the calling thread takes the first.
+/// `work` on every item, in order: on the calling thread alone, or with `threads` ≥ 2 the
+/// first item on the calling thread while a second thread takes the rest.
 pub(crate) fn side_by_side<T: Sync, R: Send>(threads: usize, items: &[T], work: impl Fn(&T) -> R + Sync) -> Vec<R> {
-    if threads < 2 || items.len() < 2 {
-        return items.iter().map(&work).collect();
-    }
-    std::thread::scope(|scope| {
-        let work = &work;
-        let others: Vec<_> = items[1..].iter().map(|item| scope.spawn(move || work(item))).collect();
-        let mut results = vec![work(&items[0])];
-        results.extend(
-            others.into_iter().map(|other| other.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic))),
-        );
-        results
-    })
+    let Some((first, rest)) = items.split_first() else { return Vec::new() };
+    let (first, rest) = beside(threads, || work(first), || rest.iter().map(&work).collect::<Vec<_>>());
+    std::iter::once(first).chain(rest).collect()
 }
 
 /// `first` and `second`: one after the other, or with `threads` ≥ 2 the second on a thread

@@ -2,8 +2,9 @@
 column of `cargo bench -p recall-env --bench env_steps` (docs/benchmarks.md).
 
 The same measurement as env_steps.rs: uniform random actions, one thread, reset whenever
-an episode ends, the median of five runs of 20 000 steps. PyBullet's own control step and
-its 4 physics sub-steps.
+an episode ends, the median of five runs of 20 000 steps. PyBullet's own time steps:
+0.0165 s per control step, with 4 physics sub-steps for the walkers and one for the
+pendulums.
 
     python3 -m venv target/pybullet-venv
     target/pybullet-venv/bin/pip install pybullet==3.2.7 gym==0.26.2 numpy

@@ -18,6 +18,7 @@ pub fn run(run: &str, connection: &Connection, json: bool) -> anyhow::Result<()>
     let stop = StopSignal::default();
     shutdown::on_ctrl_c(stop.clone());
     eprintln!("watching {}", keys.all_metrics());
+    // Line-buffered: each metric reaches the reader as it arrives.
     let mut out = std::io::stdout().lock();
     while !stop.is_stopped() {
         let Ok(Some(sample)) = subscriber.recv_timeout(std::time::Duration::from_millis(200)) else { continue };
@@ -34,7 +35,6 @@ pub fn run(run: &str, connection: &Connection, json: bool) -> anyhow::Result<()>
         } else {
             writeln!(out, "{}", line(&metric)?)?;
         }
-        out.flush()?;
         if let MetricBody::Finished { .. } = metric.body {
             break;
         }
