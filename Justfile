@@ -16,3 +16,12 @@ check:
 # Replay sampling speed and memory per transition.
 bench-replay:
     cargo bench -p recall-replay --bench sample
+
+# Environment steps per second, Recall's tasks against PyBullet's, alternated over two
+# rounds (docs/benchmarks.md); needs the venv in pybullet_env_steps.py's docstring.
+bench-env:
+    cargo bench -p recall-env --bench env_steps --no-run
+    for round in 1 2; do \
+        cargo bench -p recall-env --bench env_steps; \
+        target/pybullet-venv/bin/python crates/recall-env/benches/pybullet_env_steps.py; \
+    done

@@ -149,6 +149,17 @@ fn a_tiny_grid_runs_resumes_and_gives_a_table_plots_and_evaluations() {
         png_size(&dir.join(figure));
     }
 
+    // Without `--json`: first the mean over the two seeds of each combination, then each run.
+    let (stdout, _) = succeeded(&recall(&["eval", grid_arg, "--tasks", "MDP", "--episodes", "1"], dir));
+    let over_seeds: Vec<Vec<&str>> = stdout
+        .lines()
+        .take_while(|line| !line.is_empty())
+        .skip(2)
+        .map(|row| row.split('|').map(str::trim).collect())
+        .collect();
+    assert_eq!(over_seeds.len(), 4, "2 algorithms × 2 trained-on task versions: {stdout}");
+    assert!(over_seeds.iter().all(|row| row[4] == "Pendulum/MDP" && row[6] == "2"), "2 runs each: {stdout}");
+
     // One checkpoint on a sensor model with another observation size cannot be evaluated.
     let checkpoint = grid.join(RUNS[1]).join("checkpoints/latest.safetensors");
     let error = failed(&recall(&["eval", checkpoint.to_str().unwrap(), "--task", "POMDP-RV"], dir));

@@ -73,21 +73,6 @@ impl Agent {
         })
     }
 
-    /// The action for one observation and its history row (`hist_obs [L·O]`, `hist_act [L·A]`,
-    /// `hist_len`), deterministic (test mode) when `explore` is `None`; with `Some(rng)` the
-    /// TD3 family adds `N(0, act_noise)` per entry then clamps to the bounds, and SAC samples
-    /// its policy.
-    pub fn act(
-        &self,
-        obs: &[f32],
-        hist_obs: &[f32],
-        hist_act: &[f32],
-        hist_len: u32,
-        explore: Option<&mut ChaCha8Rng>,
-    ) -> Result<Vec<f32>, AlgoError> {
-        self.policy.act(obs, hist_obs, hist_act, hist_len, explore)
-    }
-
     /// The acting view of the trained actor, with the exploration rule.
     pub fn policy(&self) -> &Policy {
         &self.policy

@@ -56,7 +56,9 @@ impl Policy {
     }
 
     /// The action for one observation and its history row (`hist_obs [L·O]`,
-    /// `hist_act [L·A]`, `hist_len`): deterministic when `explore` is `None`.
+    /// `hist_act [L·A]`, `hist_len`): deterministic (test mode) when `explore` is `None`;
+    /// with `Some(rng)` the TD3 family adds `N(0, act_noise)` per entry then clamps to the
+    /// bounds, and SAC samples its policy.
     pub fn act(
         &self,
         obs: &[f32],

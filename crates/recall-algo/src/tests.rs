@@ -261,10 +261,8 @@ fn act_both(agent: &Agent, policy: Option<&Policy>, seed: u64) -> (Vec<f32>, Vec
     let b = batch(seed, 3);
     let (obs, hist_obs, hist_act, len) = (&b.obs[..O], &b.hist_obs[..3 * O], &b.hist_act[..3 * A], b.hist_len[0]);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let act = |explore: Option<&mut ChaCha8Rng>| match policy {
-        Some(p) => p.act(obs, hist_obs, hist_act, len, explore).unwrap(),
-        None => agent.act(obs, hist_obs, hist_act, len, explore).unwrap(),
-    };
+    let policy = policy.unwrap_or(agent.policy());
+    let act = |explore: Option<&mut ChaCha8Rng>| policy.act(obs, hist_obs, hist_act, len, explore).unwrap();
     (act(None), act(Some(&mut rng)))
 }
 

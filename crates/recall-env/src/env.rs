@@ -49,6 +49,9 @@ pub struct Step {
     pub terminated: bool,
     /// The time limit was reached: the next state still has a value.
     pub truncated: bool,
+    /// For tasks that travel (the walkers): how far the robot has moved toward its target
+    /// (along +x) since reset, in metres. `None` for tasks that stay in place.
+    pub distance: Option<f32>,
 }
 
 impl Step {

@@ -130,10 +130,10 @@ impl TrainedAgent {
         let seeds = Seeds::new(seed);
         let returns = (0..episodes as u64)
             .map(|i| {
-                let (ret, _len) = runner
+                let test = runner
                     .test_episode(self.agent.policy(), seeds.episode(Stream::TestEpisodes, i))
                     .map_err(|e| LabError::Eval { dir: self.dir.clone(), message: e.to_string() })?;
-                Ok(ret)
+                Ok(test.ret)
             })
             .collect::<Result<Vec<f64>, LabError>>()?;
         let (mean, std) = mean_std(&returns);
@@ -217,6 +217,8 @@ pub struct EvalSummary {
     /// Mean and population standard deviation of the runs' mean returns.
     pub mean: f64,
     pub std: f64,
+    /// How many runs (seeds) the group has.
+    pub runs: usize,
 }
 
 /// Groups the evaluations over seeds.
@@ -231,7 +233,8 @@ pub fn summarize(evaluations: &[Evaluation]) -> Vec<EvalSummary> {
         .into_iter()
         .map(|((algorithm, trained_task, trained_history_length, task, history_length), means)| {
             let (mean, std) = mean_std(&means);
-            EvalSummary { algorithm, trained_task, trained_history_length, task, history_length, mean, std }
+            let runs = means.len();
+            EvalSummary { algorithm, trained_task, trained_history_length, task, history_length, mean, std, runs }
         })
         .collect()
 }
@@ -267,7 +270,7 @@ mod tests {
         };
         let summaries = summarize(&[evaluation(0, -100.0), evaluation(1, -300.0)]);
         assert_eq!(summaries.len(), 1);
-        assert_eq!((summaries[0].mean, summaries[0].std), (-200.0, 100.0));
+        assert_eq!((summaries[0].mean, summaries[0].std, summaries[0].runs), (-200.0, 100.0, 2));
         let csv = evaluations_csv(&[evaluation(0, -100.0)]);
         assert_eq!(csv.lines().nth(1), Some("r0,LSTM-TD3(5),0,Pendulum/MDP,5,Pendulum/POMDP-FLK(0.2),3,1,-100,0"));
     }

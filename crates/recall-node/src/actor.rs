@@ -419,7 +419,7 @@ impl RemoteEnv {
                 continue;
             }
             return match reply.outcome {
-                StepOutcome::Observed { obs: observed, reward, terminated, truncated } => {
+                StepOutcome::Observed { obs: observed, reward, terminated, truncated, distance } => {
                     if observed.len() != obs.len() {
                         return Err(EnvError::ObservationSize {
                             task: self.spec.name.clone(),
@@ -428,7 +428,7 @@ impl RemoteEnv {
                         });
                     }
                     obs.copy_from_slice(&observed);
-                    Ok(Step { reward, terminated, truncated })
+                    Ok(Step { reward, terminated, truncated, distance })
                 }
                 StepOutcome::Failed { reason } => Err(EnvError::Refused { env: self.env_id.clone(), reason }),
             };

@@ -195,6 +195,7 @@ fn execute(context: &RunContext, instance: &mut Instance, command: EnvCommand) {
                     reward: 0.0,
                     terminated: false,
                     truncated: false,
+                    distance: None,
                 },
                 Err(error) => StepOutcome::Failed { reason: error.to_string() },
             }
@@ -207,6 +208,7 @@ fn execute(context: &RunContext, instance: &mut Instance, command: EnvCommand) {
                     reward: step.reward,
                     terminated: step.terminated,
                     truncated: step.truncated,
+                    distance: step.distance,
                 },
                 Err(error) => StepOutcome::Failed { reason: error.to_string() },
             }

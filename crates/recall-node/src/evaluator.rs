@@ -103,11 +103,12 @@ pub fn run(context: &RunContext, id: &str) -> anyhow::Result<()> {
                 }
             };
         let (version, updates) = (snapshot.version, snapshot.updates);
-        let (mut returns, mut lengths) = (Vec::new(), Vec::new());
+        let (mut returns, mut lengths, mut distances) = (Vec::new(), Vec::new(), Vec::new());
         for i in 0..config.train.test_episodes {
-            let (ret, len) = runner.test_episode(&policy, seeds.episode(Stream::TestEpisodes, i as u64))?;
-            returns.push(ret);
-            lengths.push(len as u32);
+            let test = runner.test_episode(&policy, seeds.episode(Stream::TestEpisodes, i as u64))?;
+            returns.push(test.ret);
+            lengths.push(test.len as u32);
+            distances.push(test.distance);
         }
         let due = queue.pop_front().expect("looked at above");
         info!(epoch = due.epoch, version, mean = returns.iter().sum::<f64>() / returns.len().max(1) as f64, "tested");
@@ -118,6 +119,7 @@ pub fn run(context: &RunContext, id: &str) -> anyhow::Result<()> {
             updates,
             returns,
             lengths,
+            distances,
             last: due.last,
         });
         if due.last {

@@ -28,6 +28,7 @@ struct Tested {
     updates: u64,
     returns: Vec<f64>,
     lengths: Vec<u32>,
+    distances: Vec<Option<f32>>,
 }
 
 /// Where the recorder's first row is.
@@ -103,9 +104,9 @@ pub fn record(
                 progress.steps = env_steps as usize;
                 closed.insert(epoch, Closed { env_steps, train_returns, train_lengths, last });
             }
-            MetricBody::Test { epoch, updates, returns, lengths, .. } => {
+            MetricBody::Test { epoch, updates, returns, lengths, distances, .. } => {
                 progress.last_test_return = Some(returns.iter().sum::<f64>() / returns.len().max(1) as f64);
-                tested.insert(epoch, Tested { updates, returns, lengths });
+                tested.insert(epoch, Tested { updates, returns, lengths, distances });
             }
             MetricBody::Actor { .. } | MetricBody::Env { .. } | MetricBody::Finished { .. } => {}
         }
@@ -116,8 +117,8 @@ pub fn record(
             for (ret, len) in end.train_returns.iter().zip(&end.train_lengths) {
                 epoch_stats.episode(*ret, *len as usize);
             }
-            for (ret, len) in test.returns.iter().zip(&test.lengths) {
-                epoch_stats.test_episode(*ret, *len as usize);
+            for (i, (ret, len)) in test.returns.iter().zip(&test.lengths).enumerate() {
+                epoch_stats.test_episode(*ret, *len as usize, test.distances.get(i).copied().flatten());
             }
             let record = epoch_stats.finish(
                 next as usize,

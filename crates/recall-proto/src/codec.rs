@@ -17,7 +17,7 @@ use bincode::config::{Configuration, Fixint, Limit, LittleEndian};
 use crate::messages::{Kind, Message, Problem};
 
 /// Bumped whenever a message's layout changes.
-pub const PROTOCOL_VERSION: u16 = 1;
+pub const PROTOCOL_VERSION: u16 = 2;
 
 /// The envelope's first two bytes.
 pub const MAGIC: [u8; 2] = *b"RC";
@@ -44,7 +44,7 @@ pub enum DecodeError {
     BadMagic { found: [u8; 2] },
     #[error("protocol version {found}, this build speaks {PROTOCOL_VERSION}")]
     WrongVersion { found: u16 },
-    #[error("message kind {found}, expected {expected:?}")]
+    #[error("message kind {found} ({}), expected {expected:?}", kind_name(*.found))]
     WrongKind { found: u8, expected: Kind },
     #[error("malformed {kind:?} payload: {reason}")]
     Malformed { kind: Kind, reason: String },
@@ -54,6 +54,11 @@ pub enum DecodeError {
     NonFinite { kind: Kind, field: &'static str },
     #[error("{kind:?} is inconsistent: {reason}")]
     Inconsistent { kind: Kind, reason: String },
+}
+
+/// What a kind byte names, for errors: a receiver on the wrong key sees what it got.
+fn kind_name(byte: u8) -> String {
+    Kind::from_byte(byte).map_or_else(|| "no kind of this protocol".into(), |kind| format!("{kind:?}"))
 }
 
 /// The envelope and payload of `message`.

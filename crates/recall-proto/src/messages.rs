@@ -116,9 +116,9 @@ pub struct EnvReply {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum StepOutcome {
-    /// The observation after the command; `reward`, `terminated` and `truncated` are
-    /// those of the step (zero and false after a reset).
-    Observed { obs: Vec<f32>, reward: f64, terminated: bool, truncated: bool },
+    /// The observation after the command; `reward`, `terminated`, `truncated` and
+    /// `distance` are those of the step (zero, false and `None` after a reset).
+    Observed { obs: Vec<f32>, reward: f64, terminated: bool, truncated: bool, distance: Option<f32> },
     /// The command could not be carried out (a simulator NaN, a bad action size, a
     /// claim held by someone else); the episode cannot go on.
     Failed { reason: String },
@@ -329,6 +329,9 @@ impl Message for EnvReply {
     fn problem(&self) -> Option<Problem> {
         match &self.outcome {
             StepOutcome::Observed { reward, .. } if !reward.is_finite() => Some(Problem::NonFinite("outcome.reward")),
+            StepOutcome::Observed { distance: Some(distance), .. } if !distance.is_finite() => {
+                Some(Problem::NonFinite("outcome.distance"))
+            }
             StepOutcome::Observed { obs, .. } => first_non_finite(&[("outcome.obs", obs)]),
             StepOutcome::Failed { .. } => None,
         }

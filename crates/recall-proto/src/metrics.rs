@@ -88,6 +88,8 @@ pub enum MetricBody {
         updates: u64,
         returns: Vec<f64>,
         lengths: Vec<u32>,
+        /// Per test episode, the distance travelled (m) for tasks that travel.
+        distances: Vec<Option<f32>>,
         last: bool,
     },
     /// Recorder (whoever writes the run's progress table): the run is over, its last

@@ -44,7 +44,7 @@ fn observed(obs: Vec<f32>, reward: f64) -> EnvReply {
     EnvReply {
         episode: 12,
         step: 7,
-        outcome: StepOutcome::Observed { obs, reward, terminated: true, truncated: false },
+        outcome: StepOutcome::Observed { obs, reward, terminated: true, truncated: false, distance: Some(2.5) },
     }
 }
 
@@ -292,7 +292,7 @@ fn bad_magic_is_refused() {
 
 #[test]
 fn other_protocol_versions_are_refused() {
-    for version in [0u16, PROTOCOL_VERSION + 1, 0x0100, u16::MAX] {
+    for version in [0u16, PROTOCOL_VERSION - 1, PROTOCOL_VERSION + 1, 0x0100, u16::MAX] {
         let mut bytes = encode(&control());
         bytes[2..4].copy_from_slice(&version.to_le_bytes());
         assert_eq!(decode::<Control>(&bytes), Err(DecodeError::WrongVersion { found: version }));
@@ -306,11 +306,17 @@ fn wrong_and_unknown_kinds_are_refused() {
         decode::<EnvCommand>(&reply),
         Err(DecodeError::WrongKind { found: Kind::EnvReply as u8, expected: Kind::EnvCommand })
     );
+    let message = decode::<EnvCommand>(&reply).unwrap_err().to_string();
+    assert_eq!(message, "message kind 4 (EnvReply), expected EnvCommand");
     for unknown in [0u8, 10, 255] {
         let mut bytes = encode(&control());
         bytes[4] = unknown;
         assert_eq!(decode::<Control>(&bytes), Err(DecodeError::WrongKind { found: unknown, expected: Kind::Control }));
     }
+    let mut bytes = encode(&control());
+    bytes[4] = 10;
+    let message = decode::<Control>(&bytes).unwrap_err().to_string();
+    assert_eq!(message, "message kind 10 (no kind of this protocol), expected Control");
 }
 
 #[test]
@@ -371,6 +377,11 @@ fn non_finite_floats_are_refused_in_every_message_that_carries_them() {
         }
 
         assert_non_finite(&param_snapshot_with(&[1.0, 2.0, bad, 4.0, 5.0, 6.0]), "safetensors");
+        let mut far = observed(vec![1.0], 0.5);
+        if let StepOutcome::Observed { distance, .. } = &mut far.outcome {
+            *distance = Some(bad);
+        }
+        assert_non_finite(&far, "outcome.distance");
     }
     for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
         assert_non_finite(&observed(vec![1.0], bad), "outcome.reward");
@@ -615,7 +626,7 @@ fn hex(text: &str) -> Vec<u8> {
 #[test]
 fn documented_hex_examples_match_the_encoder() {
     let command = EnvCommand { actor: "a1".into(), episode: 7, step: 3, command: StepCommand::Act(vec![1.0, -0.5]) };
-    let expected = hex("52 43 01 00 03
+    let expected = hex("52 43 02 00 03
         02 00 00 00 00 00 00 00  61 31
         07 00 00 00 00 00 00 00
         03 00 00 00
@@ -625,7 +636,7 @@ fn documented_hex_examples_match_the_encoder() {
     assert_eq!(decode::<EnvCommand>(&expected), Ok(command));
 
     let request = SampleRequest { batch_size: 100, history_length: 5 };
-    let expected = hex("52 43 01 00 06  64 00 00 00  05 00 00 00");
+    let expected = hex("52 43 02 00 06  64 00 00 00  05 00 00 00");
     assert_eq!(encode(&request), expected);
     assert_eq!(decode::<SampleRequest>(&expected), Ok(request));
 }
@@ -660,7 +671,17 @@ fn documented_layout_matches_encoder() {
         ),
         (
             encode(&observed(vec![0.5, 1.0], -1.25)),
-            Wire::new(Kind::EnvReply).u64(12).u32(7).variant(0).f32s(&[0.5, 1.0]).f64(-1.25).bool(true).bool(false).0,
+            Wire::new(Kind::EnvReply)
+                .u64(12)
+                .u32(7)
+                .variant(0)
+                .f32s(&[0.5, 1.0])
+                .f64(-1.25)
+                .bool(true)
+                .bool(false)
+                .u8(1)
+                .f32(2.5)
+                .0,
         ),
         (
             encode(&EnvReply { episode: 1, step: 2, outcome: StepOutcome::Failed { reason: "x".into() } }),
@@ -754,7 +775,12 @@ fn documented_sizes_match_the_encoder() {
     assert_eq!(encode(&env_command(StepCommand::Reset { seed: 1 })).len(), 37 + a);
     assert_eq!(encode(&env_command(StepCommand::Act(vec![0.0; 6]))).len(), 37 + a + 4 * 6);
     assert_eq!(encode(&env_command(StepCommand::Release)).len(), 29 + a);
-    assert_eq!(encode(&observed(vec![0.0; 11], 1.0)).len(), 39 + 4 * 11);
+    assert_eq!(encode(&observed(vec![0.0; 11], 1.0)).len(), 44 + 4 * 11);
+    let mut standing = observed(vec![0.0; 11], 1.0);
+    if let StepOutcome::Observed { distance, .. } = &mut standing.outcome {
+        *distance = None;
+    }
+    assert_eq!(encode(&standing).len(), 40 + 4 * 11);
     let failed = EnvReply { episode: 0, step: 0, outcome: StepOutcome::Failed { reason: "lost".into() } };
     assert_eq!(encode(&failed).len(), 29 + 4);
     for c in chunks() {
@@ -883,6 +909,7 @@ fn metric_bodies() -> Vec<(&'static str, MetricBody)> {
                 updates: 4000,
                 returns: vec![-300.25],
                 lengths: vec![200],
+                distances: vec![Some(3.5)],
                 last: true,
             },
         ),
@@ -924,7 +951,7 @@ fn metric_json_uses_the_documented_field_names() {
         &["env_steps", "epoch", "last", "min_updates", "params_version", "train_lengths", "train_returns"],
         &["params_version", "rejected", "skipped_non_finite", "updates", "updates_per_sec", "wait_share"],
         &["epoch", "reports", "updates"],
-        &["env_steps", "epoch", "last", "lengths", "params_version", "returns", "updates"],
+        &["distances", "env_steps", "epoch", "last", "lengths", "params_version", "returns", "updates"],
         &["env_steps", "reason", "updates"],
     ];
     for ((kind, body), expected) in metric_bodies().into_iter().zip(documented) {

@@ -54,6 +54,17 @@ pub struct EpisodeRunner {
     pub episode: u64,
     pub episode_return: f64,
     pub episode_len: usize,
+    /// The distance travelled so far, for tasks that travel (see [`recall_env::Step`]).
+    pub episode_distance: Option<f32>,
+}
+
+/// How a test episode went.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TestEpisode {
+    pub ret: f64,
+    pub len: usize,
+    /// The distance travelled, for tasks that travel.
+    pub distance: Option<f32>,
 }
 
 impl EpisodeRunner {
@@ -71,6 +82,7 @@ impl EpisodeRunner {
             episode: 0,
             episode_return: 0.0,
             episode_len: 0,
+            episode_distance: None,
         }
     }
 
@@ -85,6 +97,7 @@ impl EpisodeRunner {
         self.episode = episode;
         self.episode_return = 0.0;
         self.episode_len = 0;
+        self.episode_distance = None;
         Ok(())
     }
 
@@ -103,6 +116,7 @@ impl EpisodeRunner {
         let outcome = self.env.step(&act, &mut next_obs)?;
         self.episode_len += 1;
         self.episode_return += outcome.reward;
+        self.episode_distance = outcome.distance;
         // A time limit is a truncation, never a terminal: the learner still bootstraps.
         let truncated = !outcome.terminated && (outcome.truncated || self.episode_len >= self.max_steps);
         self.history.push(&self.obs, &act).expect("the history was sized for this task");
@@ -123,13 +137,17 @@ impl EpisodeRunner {
         policy.act(&self.obs, &self.hist_obs, &self.hist_act, len, rng)
     }
 
-    /// Runs one deterministic episode from `seed` and returns its return and length.
-    pub fn test_episode(&mut self, policy: &Policy, seed: u64) -> Result<(f64, usize), RolloutError> {
+    /// Runs one deterministic episode from `seed`.
+    pub fn test_episode(&mut self, policy: &Policy, seed: u64) -> Result<TestEpisode, RolloutError> {
         self.reset(u64::MAX, seed)?;
         loop {
             let record = self.step(Acting::Deterministic(policy))?;
             if record.terminated || record.truncated {
-                return Ok((self.episode_return, self.episode_len));
+                return Ok(TestEpisode {
+                    ret: self.episode_return,
+                    len: self.episode_len,
+                    distance: self.episode_distance,
+                });
             }
         }
     }

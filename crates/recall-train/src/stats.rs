@@ -36,6 +36,8 @@ pub struct EpochStats {
     pub ep_len: Vec<f64>,
     pub test_ep_ret: Vec<f64>,
     pub test_ep_len: Vec<f64>,
+    /// Distance travelled in each test episode, for tasks that travel.
+    pub test_distance: Vec<f64>,
     q1: Vec<f64>,
     q2: Vec<f64>,
     loss_pi: Vec<f64>,
@@ -54,9 +56,10 @@ impl EpochStats {
         self.ep_len.push(len as f64);
     }
 
-    pub fn test_episode(&mut self, ret: f64, len: usize) {
+    pub fn test_episode(&mut self, ret: f64, len: usize, distance: Option<f32>) {
         self.test_ep_ret.push(ret);
         self.test_ep_len.push(len as f64);
+        self.test_distance.extend(distance.map(f64::from));
     }
 
     pub fn update(&mut self, report: &UpdateReport) {
@@ -86,6 +89,7 @@ impl EpochStats {
             test_ep_ret: Summary::of(&s.test_ep_ret),
             ep_len: mean(&s.ep_len),
             test_ep_len: mean(&s.test_ep_len),
+            test_distance: Summary::of(&s.test_distance),
             total_env_interacts,
             updates,
             q1_vals: Summary::of(&s.q1),
@@ -138,6 +142,8 @@ pub struct EpochRecord {
     pub test_ep_ret: Option<Summary>,
     pub ep_len: Option<f64>,
     pub test_ep_len: Option<f64>,
+    /// The distance test episodes travelled (m), for tasks that travel.
+    pub test_distance: Option<Summary>,
     pub total_env_interacts: usize,
     pub updates: u64,
     pub q1_vals: Option<Summary>,
@@ -167,6 +173,10 @@ pub const COLUMNS: &[&str] = &[
     "MinTestEpRet",
     "EpLen",
     "TestEpLen",
+    "AverageTestDistance",
+    "StdTestDistance",
+    "MaxTestDistance",
+    "MinTestDistance",
     "TotalEnvInteracts",
     "AverageQ1Vals",
     "StdQ1Vals",
@@ -203,7 +213,9 @@ impl EpochRecord {
         let mut row = vec![self.epoch as f64];
         row.extend(four(&self.ep_ret));
         row.extend(four(&self.test_ep_ret));
-        row.extend([one(self.ep_len), one(self.test_ep_len), self.total_env_interacts as f64]);
+        row.extend([one(self.ep_len), one(self.test_ep_len)]);
+        row.extend(four(&self.test_distance));
+        row.push(self.total_env_interacts as f64);
         row.extend(four(&self.q1_vals));
         row.extend(four(&self.q2_vals));
         row.extend([one(self.loss_pi), one(self.loss_q)]);
@@ -237,13 +249,25 @@ mod tests {
     fn a_row_has_one_value_per_column_and_nan_for_missing_ones() {
         let mut stats = EpochStats::default();
         stats.episode(-100.0, 200);
-        stats.test_episode(-50.0, 200);
+        stats.test_episode(-50.0, 200, None);
         let record = stats.finish(1, 4000, 0, 1.5);
         let row = record.row();
         assert_eq!(row.len(), COLUMNS.len());
         let at = |name: &str| row[COLUMNS.iter().position(|c| *c == name).unwrap()];
         assert_eq!((at("Epoch"), at("AverageTestEpRet"), at("TotalEnvInteracts")), (1.0, -50.0, 4000.0));
         assert!(at("LossQ").is_nan());
+        assert!(at("AverageTestDistance").is_nan(), "a pendulum travels nowhere");
         assert!(stats.ep_ret.is_empty(), "finish starts the next epoch empty");
+    }
+
+    #[test]
+    fn the_distance_of_test_episodes_is_summarised_for_tasks_that_travel() {
+        let mut stats = EpochStats::default();
+        stats.test_episode(900.0, 1000, Some(2.0));
+        stats.test_episode(950.0, 1000, Some(6.0));
+        let row = stats.finish(1, 5000, 0, 1.0).row();
+        let at = |name: &str| row[COLUMNS.iter().position(|c| *c == name).unwrap()];
+        let distance = ["Average", "Std", "Max", "Min"].map(|s| at(&format!("{s}TestDistance")));
+        assert_eq!(distance, [4.0, 2.0, 6.0, 2.0]);
     }
 }

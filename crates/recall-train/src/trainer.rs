@@ -179,10 +179,10 @@ impl Trainer {
             if (step + 1) % t.steps_per_epoch == 0 || step + 1 == t.total_steps {
                 let epoch = (step + 1).div_ceil(t.steps_per_epoch);
                 for i in 0..t.test_episodes {
-                    let (ret, len) = self
+                    let test = self
                         .test_env
                         .test_episode(self.agent.policy(), self.seeds.episode(Stream::TestEpisodes, i as u64))?;
-                    stats.test_episode(ret, len);
+                    stats.test_episode(test.ret, test.len, test.distance);
                 }
                 let record = stats.finish(epoch, step + 1, self.agent.updates(), started.elapsed().as_secs_f64());
                 progress.last_test_return = record.average_test_return();

@@ -136,7 +136,7 @@ impl Env for InvertedDoublePendulum {
         if terminated || truncated {
             self.robot = None;
         }
-        Ok(Step { reward, terminated, truncated })
+        Ok(Step { reward, terminated, truncated, distance: None })
     }
 }
 
@@ -197,7 +197,9 @@ mod tests {
         assert!(ret > 0.0 && ret < 9.36 * steps as f64);
     }
 
-    /// With no push and no damping, energy stays within 1% of `m g l` of a pole over 15 steps.
+    /// With no push and no damping, energy stays within 1% of `m g l` of a pole over 15
+    /// steps. It drifts by up to 0.63%; PyBullet's own double pendulum by 0.73%
+    /// (`benches/pybullet_energy_drift.py`).
     #[test]
     fn a_passive_double_pendulum_conserves_energy_over_a_short_horizon() {
         let (mut robot, _) = build();

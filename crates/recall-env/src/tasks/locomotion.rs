@@ -16,7 +16,9 @@
 //! of the potential `−distance to target / control dt`), electricity cost
 //! `−2 · mean|a · speed| − 0.1 · mean a²` (speed as observed), and `−0.1` per joint
 //! within 1% of a limit. Torque on joint `i` is `power × coefficient_i × a_i`, `a` clipped
-//! to ±1. Reset perturbs every joint uniformly by ±0.1 from its build pose, kept within
+//! to ±1. Each step also reports the distance travelled along x since reset (the mean
+//! over the parts, as the potential), which the return alone does not show: standing
+//! still for 1 000 steps earns about as much alive bonus as walking. Reset perturbs every joint uniformly by ±0.1 from its build pose, kept within
 //! the joint's limits, and gives every joint the soft-limit brake of [`super::physics`]
 //! sized by its torque at full action (PyBullet has no such brake; rapier needs it to keep
 //! one-iteration limits tight).
@@ -85,6 +87,9 @@ pub struct Walker {
     body: Option<WalkerBody>,
     /// Torso height at reset: entry 0 is measured from it.
     initial_z: f32,
+    /// The robot's x at reset (the mean over its parts, as the potential): the step's
+    /// `distance` is measured from it.
+    initial_x: f32,
     potential: f64,
     elapsed: usize,
     /// Torques of the current step, kept to avoid allocating per step.
@@ -120,6 +125,7 @@ impl Walker {
             description,
             body: None,
             initial_z: 0.0,
+            initial_x: 0.0,
             potential: 0.0,
             elapsed: 0,
             efforts: vec![0.0; joints],
@@ -197,6 +203,7 @@ impl Env for Walker {
         self.body = Some(body);
         let at = self.observe(obs);
         self.potential = Self::potential(&at);
+        self.initial_x = at.x;
         self.elapsed = 0;
         Ok(())
     }
@@ -241,7 +248,7 @@ impl Env for Walker {
         if terminated || truncated {
             self.body = None;
         }
-        Ok(Step { reward, terminated, truncated })
+        Ok(Step { reward, terminated, truncated, distance: Some(at.x - self.initial_x) })
     }
 }
 
@@ -304,22 +311,28 @@ pub mod checks {
         }
     }
 
-    /// The progress reward of one zero-torque step after shoving the robot along x at
-    /// `speed` m/s (negative: backwards).
-    pub fn progress_after_shove(description: &'static WalkerDescription, speed: f32) -> f64 {
+    /// The progress reward and the reported distance of one zero-torque step after
+    /// shoving the robot along x at `speed` m/s (negative: backwards).
+    pub fn progress_after_shove(description: &'static WalkerDescription, speed: f32) -> (f64, f32) {
         let mut env = Walker::new(description, MAX_EPISODE_STEPS);
         let mut obs = vec![0.0f32; env.spec().obs_dim];
         env.reset(0, &mut obs).unwrap();
         env.body.as_mut().expect("running").robot.shove(speed);
         let start = env.potential;
-        env.step(&vec![0.0; description.power_coefs.len()], &mut obs).unwrap();
-        env.potential - start
+        let step = env.step(&vec![0.0; description.power_coefs.len()], &mut obs).unwrap();
+        (env.potential - start, step.distance.expect("walkers report their distance"))
     }
 
     /// Moving forward earns progress of about the speed per step (potential is distance
-    /// over the control step), moving backward loses it.
+    /// over the control step), moving backward loses it; the distance reported is the
+    /// progress times the control step, with the same sign.
     pub fn forward_beats_backward(description: &'static WalkerDescription) {
-        let (forward, backward) = (progress_after_shove(description, 1.0), progress_after_shove(description, -1.0));
+        let ((forward, ahead), (backward, behind)) =
+            (progress_after_shove(description, 1.0), progress_after_shove(description, -1.0));
+        for (progress, distance) in [(forward, ahead), (backward, behind)] {
+            let expected = progress * f64::from(CONTROL_DT);
+            assert!((f64::from(distance) - expected).abs() < 1e-3, "distance {distance}, progress × dt {expected}");
+        }
         assert!(forward > 0.5 && backward < -0.5, "progress forward {forward}, backward {backward}");
     }
 

@@ -101,7 +101,7 @@ impl Env for Pendulum {
         let truncated = self.elapsed >= self.spec.max_episode_steps;
         self.state = if truncated { None } else { Some(next) };
         Self::observe(next, obs);
-        Ok(Step { reward, terminated: false, truncated })
+        Ok(Step { reward, terminated: false, truncated, distance: None })
     }
 }
 

@@ -116,7 +116,7 @@ pub fn rollout(task: &str, seed: u64, actions: Option<&Path>, max_steps: Option<
     for step in 1..=limit {
         let Some(action) = source.next(&spec)? else { break };
         let outcome = env.step(&action, &mut obs).with_context(|| format!("step {step}"))?;
-        let line = json!({
+        let mut line = json!({
             "step": step,
             "action": action,
             "observation": obs,
@@ -124,6 +124,9 @@ pub fn rollout(task: &str, seed: u64, actions: Option<&Path>, max_steps: Option<
             "terminated": outcome.terminated,
             "truncated": outcome.truncated,
         });
+        if let Some(distance) = outcome.distance {
+            line["distance"] = json!(distance);
+        }
         writeln!(out, "{line}")?;
         if outcome.done() {
             break;

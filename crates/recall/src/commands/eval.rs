@@ -2,15 +2,19 @@
 //! [--json] [--out PREFIX]`: deterministic test episodes of trained agents on other sensor
 //! models (cross-evaluation) and with other history lengths, every run × task × history
 //! length. Combinations an agent cannot run (another observation size, or a history
-//! length for a network without a memory) are skipped with the reason. With `--out` it
-//! writes the evaluations as CSV and draws the paper's Fig. 6 and Fig. 7 from them. The
-//! logic is in `recall_lab::eval`.
+//! length for a network without a memory) are skipped with the reason. Prints the mean
+//! over seeds of every combination, then every run's own. With `--out` it writes the
+//! evaluations as CSV and draws the paper's Fig. 6 and Fig. 7 from them. The logic is in
+//! `recall_lab::eval`.
 
+use std::io::Write;
 use std::path::Path;
 
 use indicatif::{ProgressBar, ProgressStyle};
 use recall_env::TaskId;
-use recall_lab::eval::{EvalTask, Evaluation, TrainedAgent, evaluations_csv, find_trained_runs, summarize};
+use recall_lab::eval::{
+    EvalSummary, EvalTask, Evaluation, TrainedAgent, evaluations_csv, find_trained_runs, summarize,
+};
 use recall_lab::plot::{CrossEvaluation, HistoryEvaluation};
 
 use crate::cli::EvalArgs;
@@ -52,17 +56,37 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         bar.inc(1);
     }
     bar.finish_and_clear();
-    if args.json {
-        for evaluation in &evaluations {
-            println!("{}", serde_json::to_string(evaluation)?);
-        }
-    } else {
-        print!("{}", markdown(&evaluations, args.episodes));
-    }
+    // Files first: a reader that closes standard output early (`| head`) loses nothing.
     if let Some(prefix) = &args.out {
         write_outputs(&evaluations, prefix)?;
     }
+    let mut out = std::io::stdout().lock();
+    if args.json {
+        for evaluation in &evaluations {
+            writeln!(out, "{}", serde_json::to_string(evaluation)?)?;
+        }
+    } else {
+        write!(out, "{}", over_seeds_markdown(&summarize(&evaluations)))?;
+        writeln!(out)?;
+        write!(out, "{}", markdown(&evaluations, args.episodes))?;
+    }
     Ok(())
+}
+
+/// The table a paper shows: each combination's return, mean ± std over the runs (seeds)
+/// of the mean over their episodes.
+fn over_seeds_markdown(summaries: &[EvalSummary]) -> String {
+    let mut out =
+        "| algorithm | trained on | l trained | evaluated on | l evaluated | runs | return (mean ± std over runs) |\n"
+            .to_string();
+    out += "| --- | --- | --- | --- | --- | --- | --- |\n";
+    for s in summaries {
+        out += &format!(
+            "| {} | {} | {} | {} | {} | {} | {:.1} ± {:.1} |\n",
+            s.algorithm, s.trained_task, s.trained_history_length, s.task, s.history_length, s.runs, s.mean, s.std
+        );
+    }
+    out
 }
 
 fn markdown(evaluations: &[Evaluation], episodes: usize) -> String {

@@ -3,6 +3,8 @@
 //! directories. Prints Markdown unless told to write files. The maths is in
 //! `recall_lab::table`.
 
+use std::io::Write;
+
 use recall_lab::runs::read_runs;
 use recall_lab::table::ResultTable;
 
@@ -26,7 +28,7 @@ pub fn run(args: TableArgs) -> anyhow::Result<()> {
             std::fs::write(path, table.markdown())?;
             eprintln!("wrote {}", path.display());
         }
-        None if args.csv.is_none() => print!("{}", table.markdown()),
+        None if args.csv.is_none() => write!(std::io::stdout().lock(), "{}", table.markdown())?,
         None => {}
     }
     Ok(())
