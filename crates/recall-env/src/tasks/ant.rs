@@ -32,8 +32,14 @@ const RADIUS: f32 = 0.08;
 const HIP_LIMITS: [f32; 2] = [-40f32.to_radians(), 40f32.to_radians()];
 const ANKLE_RANGE: [f32; 2] = [30f32.to_radians(), 100f32.to_radians()];
 
-pub const DESCRIPTION: WalkerDescription =
-    WalkerDescription { name: "Ant", build, power: 2.5, power_coefs: &[100.0; 8], alive: |p: &Posture| p.z > 0.26 };
+pub const DESCRIPTION: WalkerDescription = WalkerDescription {
+    name: "Ant",
+    build,
+    power: 2.5,
+    power_coefs: &[100.0; 8],
+    alive: |p: &Posture| p.z > 0.26,
+    ends_when_down: true,
+};
 
 /// One leg: its direction in the x-y plane (`(±1, ±1)`), the ankle's axis and its range.
 struct Leg {

@@ -5,8 +5,10 @@
 //! PyBullet's coefficients 120, 90, 60, 140, 60, 30 (bthigh, bshin, bfoot, fthigh, fshin,
 //! ffoot); the XML's joint springs and damping are not simulated, as in PyBullet.
 //! Ground contact is observed for ffoot, fshin, fthigh, bfoot, bshin, bthigh (PyBullet's
-//! `foot_list`); the episode terminates when the pitch leaves ±1 rad or a thigh or shin
-//! touches the ground. Observation 26 = 8 + 6 × 2 + 6; see [`super::locomotion`].
+//! `foot_list`); while the pitch is outside ±1 rad or a thigh or shin touches the ground
+//! the alive bonus is −1 instead of +1, but, as in PyBullet (whose `HalfCheetahBulletEnv`
+//! never reports `done`), the episode goes on to the time limit. Observation
+//! 26 = 8 + 6 × 2 + 6; see [`super::locomotion`].
 
 use std::f32::consts::PI;
 
@@ -28,6 +30,8 @@ pub const DESCRIPTION: WalkerDescription = WalkerDescription {
     power_coefs: &[120.0, 90.0, 60.0, 140.0, 60.0, 30.0],
     // Contacts in foot_list order: ffoot, fshin, fthigh, bfoot, bshin, bthigh.
     alive: |p: &Posture| p.pitch.abs() < 1.0 && [1, 2, 4, 5].iter().all(|&i| p.contacts[i] == 0.0),
+    // PyBullet's `HalfCheetahBulletEnv._isDone` is `False`: a cheetah down pays −1 a step.
+    ends_when_down: false,
 };
 
 /// A limb segment: body origin (world, at its joint), geom centre relative to it, the
@@ -152,12 +156,14 @@ mod tests {
     }
 
     #[test]
-    fn with_zero_torque_the_cheetah_settles_or_the_episode_ends_by_the_rule() {
-        // Limp, the cheetah drops onto its feet and knees: either a thigh or shin touches
-        // the ground (termination) or it comes to rest within the time limit.
+    fn with_zero_torque_the_cheetah_drops_to_its_knees_and_the_episode_runs_to_the_limit() {
+        // Limp, the cheetah sinks until a shin touches the ground: from then on each step
+        // pays −1 instead of +1, but the episode only ends at the time limit, as
+        // PyBullet's (which lasts 1 000 steps under zero and under random actions).
         let mut env = half_cheetah(400);
-        let (_, _, steps) = checks::rollout(&mut env, 0, |_| vec![0.0; 6]);
-        assert!(steps <= 400);
+        let (_, ret, steps) = checks::rollout(&mut env, 0, |_| vec![0.0; 6]);
+        assert_eq!(steps, 400, "HalfCheetah never ends an episode early");
+        assert!(ret < 0.0, "a cheetah on its knees for most of 400 steps loses, got {ret}");
     }
 
     #[test]
@@ -172,9 +178,10 @@ mod tests {
 
     #[test]
     fn random_actions_earn_a_return_in_the_documented_range() {
-        // PyBullet's random HalfCheetah ends early on knee contacts with returns near 0;
-        // documented range for the mean over 5 episodes: [-200, 100].
+        // PyBullet's random HalfCheetah runs its 1 000 steps mostly on its knees, for
+        // returns of −1 474 to −1 106 (mean −1 286 over 10 episodes, pybullet 3.2.7).
+        // Documented range for the mean over 5 episodes: [−2 000, −500].
         let (ret, length) = checks::random_return(&DESCRIPTION, 5);
-        assert!((-200.0..100.0).contains(&ret), "average random return {ret} over episodes of {length} steps");
+        assert!((-2000.0..-500.0).contains(&ret), "average random return {ret} over episodes of {length} steps");
     }
 }

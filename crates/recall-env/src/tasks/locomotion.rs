@@ -12,15 +12,21 @@
 //! | 8 .. 8 + 2n | per joint: position scaled to ±1 between its limits, 0.1 × joint speed |
 //! | then | 1.0 per watched part touching the ground, else 0.0 |
 //!
-//! Reward per step: alive bonus (+1, or −1 which also terminates), progress (the change
-//! of the potential `−distance to target / control dt`), electricity cost
-//! `−2 · mean|a · speed| − 0.1 · mean a²` (speed as observed), and `−0.1` per joint
-//! within 1% of a limit. Torque on joint `i` is `power × coefficient_i × a_i`, `a` clipped
-//! to ±1. Each step also reports the distance travelled along x since reset (the mean
-//! over the parts, as the potential), which the return alone does not show: standing
-//! still for 1 000 steps earns about as much alive bonus as walking. Reset perturbs every joint uniformly by ±0.1 from its build pose, kept within
-//! the joint's limits, and gives every joint the soft-limit brake of [`super::physics`]
-//! sized by its torque at full action (PyBullet has no such brake; rapier needs it to keep
+//! Reward per step: alive bonus (+1 while the walker's posture rule holds, else −1),
+//! progress (the change of the potential `−distance to target / control dt`), electricity
+//! cost `−2 · mean|a · speed| − 0.1 · mean a²` (speed as observed), and `−0.1` per joint
+//! within 1% of a limit. An alive bonus of −1 terminates the episode, except for
+//! HalfCheetah, whose episodes run to the time limit (PyBullet's `HalfCheetahBulletEnv`
+//! overrides `_isDone` to `False`). Torque on joint `i` is `power × coefficient_i × a_i`,
+//! `a` clipped to ±1.
+//!
+//! Each step also reports the distance travelled along x since reset (the mean over the
+//! parts, as the potential), which the return alone does not show: standing still for
+//! 1 000 steps earns about as much alive bonus as walking.
+//!
+//! Reset perturbs every joint uniformly by ±0.1 from its build pose, kept within the
+//! joint's limits, and gives every joint the soft-limit brake of [`super::physics`] sized
+//! by its torque at full action (PyBullet has no such brake; rapier needs it to keep
 //! one-iteration limits tight).
 
 use rand::{Rng, SeedableRng};
@@ -70,6 +76,9 @@ pub struct WalkerDescription {
     pub power_coefs: &'static [f32],
     /// PyBullet's `alive_bonus > 0`.
     pub alive: fn(&Posture) -> bool,
+    /// Whether a failed `alive` rule ends the episode (PyBullet's `_isDone`); otherwise
+    /// the walker only pays −1 per step down and the episode runs to the time limit.
+    pub ends_when_down: bool,
 }
 
 impl WalkerDescription {
@@ -243,7 +252,7 @@ impl Env for Walker {
             + STALL_TORQUE_COST * stall_cost
             + JOINTS_AT_LIMIT_COST * at_limit;
         self.elapsed += 1;
-        let terminated = !alive;
+        let terminated = !alive && self.description.ends_when_down;
         let truncated = !terminated && self.elapsed >= self.spec.max_episode_steps;
         if terminated || truncated {
             self.body = None;

@@ -22,6 +22,7 @@ pub const DESCRIPTION: WalkerDescription = WalkerDescription {
     power: 0.40,
     power_coefs: &[100.0, 100.0, 30.0, 100.0, 100.0, 30.0],
     alive: |p: &Posture| p.z > 0.8 && p.pitch.abs() < 1.0,
+    ends_when_down: true,
 };
 
 /// The physics world of the walker, standing as built (feet 4 cm above the ground).
