@@ -1,7 +1,12 @@
 //! HalfCheetah, after PyBullet's `HalfCheetahBulletEnv-v0`: a planar two-legged runner
 //! free in the x-z plane, torso at 0.7 m, back and front thigh, shin and foot on hinges
-//! about +y. Geometry, joint ranges and the 14 kg total mass follow the MuJoCo
-//! `half_cheetah.xml` (capsules of radius 0.046). Torque = 0.9 × coefficient × a with
+//! about +y. Geometry, joint ranges and masses follow PyBullet's `mjcf/half_cheetah.xml`
+//! (capsules of radius 0.046), as PyBullet loads it: density 1000 (its importer ignores
+//! the file's `settotalmass="14"`) except the two feet, whose `<inertial mass="10"/>` it
+//! keeps, 38.19 kg in all; the front leg's ranges are that file's (fthigh −1.5..0.8, fshin
+//! −1.2..1.1, ffoot −3.1..−0.3), not MuJoCo's. The front foot's range excludes its build
+//! pose, so reset starts it at −0.3 (see [`super::locomotion`]). Inertias are the
+//! capsules' exact ones at those masses. Torque = 0.9 × coefficient × a with
 //! PyBullet's coefficients 120, 90, 60, 140, 60, 30 (bthigh, bshin, bfoot, fthigh, fshin,
 //! ffoot); the XML's joint springs and damping are not simulated, as in PyBullet.
 //! Ground contact is observed for ffoot, fshin, fthigh, bfoot, bshin, bthigh (PyBullet's
@@ -15,11 +20,18 @@ use std::f32::consts::PI;
 use super::locomotion::{CONTROL_DT, Posture, SUB_STEPS, Walker, WalkerBody, WalkerDescription};
 use super::physics::{BodyPart, JointKind, Robot, capsule};
 
+/// PyBullet's density for geoms without a mass of their own (kg/m³).
+const DENSITY: f32 = 1000.0;
+/// The feet's `<inertial mass="10"/>` in PyBullet's file (kg).
+const FOOT_MASS: f32 = 10.0;
+
 /// Solver iterations per physics step. One is enough with the soft-limit brake
 /// ([`Robot::brake_at_limits`]); without it full torque pushes the light front foot
 /// about 0.09 rad past its limit, and four iterations cost about 3× the time.
 pub const SOLVER_ITERATIONS: usize = 1;
-pub const TOTAL_MASS: f32 = 14.0;
+/// As PyBullet reports it for `HalfCheetahBulletEnv-v0` (`getDynamicsInfo`, pybullet 3.2.7):
+/// torso 9.457, bthigh 2.336, bshin 2.402, bfoot 10, fthigh 2.176, fshin 1.817, ffoot 10.
+pub const TOTAL_MASS: f32 = 38.188;
 const RADIUS: f32 = 0.046;
 const AXIS: [f32; 3] = [0.0, 1.0, 0.0];
 
@@ -35,13 +47,15 @@ pub const DESCRIPTION: WalkerDescription = WalkerDescription {
 };
 
 /// A limb segment: body origin (world, at its joint), geom centre relative to it, the
-/// geom's tilt about y (MuJoCo `axisangle="0 1 0 tilt"`), half-length, joint range.
+/// geom's tilt about y (MuJoCo `axisangle="0 1 0 tilt"`), half-length, joint range, and
+/// its mass where the file gives one (else [`DENSITY`]).
 struct Segment {
     origin: [f32; 3],
     centre: [f32; 3],
     tilt: f32,
     half_length: f32,
     range: [f32; 2],
+    mass: Option<f32>,
 }
 
 /// In joint (action) order: bthigh, bshin, bfoot, fthigh, fshin, ffoot.
@@ -52,6 +66,7 @@ const SEGMENTS: [Segment; 6] = [
         tilt: -3.8,
         half_length: 0.145,
         range: [-0.52, 1.05],
+        mass: None,
     },
     Segment {
         origin: [-0.34, 0.0, 0.45],
@@ -59,6 +74,7 @@ const SEGMENTS: [Segment; 6] = [
         tilt: -2.03,
         half_length: 0.15,
         range: [-0.785, 0.785],
+        mass: None,
     },
     Segment {
         origin: [-0.62, 0.0, 0.31],
@@ -66,32 +82,36 @@ const SEGMENTS: [Segment; 6] = [
         tilt: -0.27,
         half_length: 0.094,
         range: [-0.4, 0.785],
+        mass: Some(FOOT_MASS),
     },
     Segment {
         origin: [0.5, 0.0, 0.7],
         centre: [-0.07, 0.0, -0.12],
         tilt: 0.52,
         half_length: 0.133,
-        range: [-1.0, 0.7],
+        range: [-1.5, 0.8],
+        mass: None,
     },
     Segment {
         origin: [0.36, 0.0, 0.46],
         centre: [0.065, 0.0, -0.09],
         tilt: -0.6,
         half_length: 0.106,
-        range: [-1.2, 0.87],
+        range: [-1.2, 1.1],
+        mass: None,
     },
     Segment {
         origin: [0.49, 0.0, 0.28],
         centre: [0.045, 0.0, -0.07],
         tilt: -0.6,
         half_length: 0.07,
-        range: [-0.5, 0.5],
+        range: [-3.1, -0.3],
+        mass: Some(FOOT_MASS),
     },
 ];
 const TORSO: [f32; 3] = [0.0, 0.0, 0.7];
 const HEAD: Segment =
-    Segment { origin: TORSO, centre: [0.6, 0.0, 0.1], tilt: 0.87, half_length: 0.15, range: [0.0, 0.0] };
+    Segment { origin: TORSO, centre: [0.6, 0.0, 0.1], tilt: 0.87, half_length: 0.15, range: [0.0, 0.0], mass: None };
 
 fn geom(segment: &Segment) -> rapier3d::prelude::ColliderBuilder {
     let [x, y, z] = segment.centre;
@@ -105,16 +125,13 @@ fn capsule_volume(half_length: f32) -> f32 {
 
 /// The physics world of the cheetah, as built (feet a few centimetres above the ground).
 pub fn build() -> WalkerBody {
-    let volume = capsule_volume(0.5)
-        + capsule_volume(HEAD.half_length)
-        + SEGMENTS.iter().map(|s| capsule_volume(s.half_length)).sum::<f32>();
-    let density = TOTAL_MASS / volume;
     let mut robot = Robot::new(CONTROL_DT, SUB_STEPS, SOLVER_ITERATIONS);
     robot.add_ground();
-    let torso = robot.add_body(TORSO, density, &[capsule([-0.5, 0.0, 0.0], [0.5, 0.0, 0.0], RADIUS), geom(&HEAD)]);
+    let torso = robot.add_body(TORSO, DENSITY, &[capsule([-0.5, 0.0, 0.0], [0.5, 0.0, 0.0], RADIUS), geom(&HEAD)]);
     robot.add_planar_root(torso.body);
     let mut parts: Vec<BodyPart> = Vec::with_capacity(6);
     for (i, segment) in SEGMENTS.iter().enumerate() {
+        let density = segment.mass.map_or(DENSITY, |mass| mass / capsule_volume(segment.half_length));
         let part = robot.add_body(segment.origin, density, &[geom(segment)]);
         // Each leg is a chain hanging from the torso: thighs at 0 and 3.
         let parent = if i % 3 == 0 { torso.body } else { parts[i - 1].body };
@@ -144,10 +161,10 @@ mod tests {
     }
 
     #[test]
-    fn the_total_mass_is_fourteen_kilograms() {
+    fn the_total_mass_is_pybullets() {
         let body = build();
         let mass: f32 = body.parts.iter().map(|&p| body.robot.body(p).mass()).sum();
-        assert!((mass - TOTAL_MASS).abs() < 1e-3, "mass {mass}");
+        assert!((mass - TOTAL_MASS).abs() < 0.01, "mass {mass}");
     }
 
     #[test]
