@@ -99,6 +99,12 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_total_mass_is_pybullets() {
+        // torso 65.45, each leg 7.83 + 7.83 (aux) + 13.52 (foot).
+        checks::total_mass_is_pybullets(&DESCRIPTION, 182.17);
+    }
+
+    #[test]
     fn sizes_bounds_and_velocity_entries_match_pybullet() {
         checks::sizes(&DESCRIPTION, 28, 8);
     }

@@ -162,9 +162,7 @@ mod tests {
 
     #[test]
     fn the_total_mass_is_pybullets() {
-        let body = build();
-        let mass: f32 = body.parts.iter().map(|&p| body.robot.body(p).mass()).sum();
-        assert!((mass - TOTAL_MASS).abs() < 0.01, "mass {mass}");
+        checks::total_mass_is_pybullets(&DESCRIPTION, TOTAL_MASS);
     }
 
     #[test]

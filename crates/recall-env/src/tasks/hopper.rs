@@ -58,6 +58,12 @@ mod tests {
     use crate::env::Env;
 
     #[test]
+    fn the_total_mass_is_pybullets() {
+        // torso 3.67, thigh 4.06, leg 2.78, foot 5.32.
+        checks::total_mass_is_pybullets(&DESCRIPTION, 15.83);
+    }
+
+    #[test]
     fn sizes_bounds_and_velocity_entries_match_pybullet() {
         checks::sizes(&DESCRIPTION, 15, 3);
     }

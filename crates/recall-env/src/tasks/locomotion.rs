@@ -290,6 +290,18 @@ pub mod checks {
         assert_eq!(spec.action_bounds, ActionBounds::symmetric(act_dim, 1.0));
     }
 
+    /// The robot's total mass is PyBullet's for the same task (`getDynamicsInfo` summed
+    /// over the links, pybullet 3.2.7), within 0.1%.
+    pub fn total_mass_is_pybullets(description: &'static WalkerDescription, pybullet: f32) {
+        let body = (description.build)();
+        let mass: f32 = body.parts.iter().map(|&p| body.robot.body(p).mass()).sum();
+        assert!(
+            (mass - pybullet).abs() < 1e-3 * pybullet,
+            "{} weighs {mass} kg, PyBullet's {pybullet}",
+            description.name
+        );
+    }
+
     pub fn determinism(description: &'static WalkerDescription) {
         let act_dim = description.power_coefs.len();
         let policy = |t: usize| (0..act_dim).map(|i| ((t * (i + 1)) as f32 * 0.37).sin()).collect();

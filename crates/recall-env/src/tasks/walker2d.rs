@@ -58,6 +58,12 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_total_mass_is_pybullets() {
+        // torso 3.67, thighs 4.06, legs 2.78, feet 3.17.
+        checks::total_mass_is_pybullets(&DESCRIPTION, 23.69);
+    }
+
+    #[test]
     fn sizes_bounds_and_velocity_entries_match_pybullet() {
         checks::sizes(&DESCRIPTION, 22, 6);
     }
