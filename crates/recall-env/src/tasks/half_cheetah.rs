@@ -152,7 +152,7 @@ pub fn half_cheetah(max_episode_steps: usize) -> Walker {
 
 #[cfg(test)]
 mod tests {
-    use super::super::locomotion::checks;
+    use super::super::locomotion::{MAX_EPISODE_STEPS, checks};
     use super::*;
 
     #[test]
@@ -173,12 +173,13 @@ mod tests {
     #[test]
     fn with_zero_torque_the_cheetah_drops_to_its_knees_and_the_episode_runs_to_the_limit() {
         // Limp, the cheetah sinks until a shin touches the ground: from then on each step
-        // pays −1 instead of +1, but the episode only ends at the time limit, as
-        // PyBullet's (which lasts 1 000 steps under zero and under random actions).
-        let mut env = half_cheetah(400);
+        // pays −1 instead of +1, but the episode only ends at the time limit. PyBullet's
+        // limp cheetah is down for 978–980 of its 1 000 steps and returns −1 355 to −1 358
+        // (seeds 0–2, pybullet 3.2.7); ours must land within 5% of that.
+        let mut env = half_cheetah(MAX_EPISODE_STEPS);
         let (_, ret, steps) = checks::rollout(&mut env, 0, |_| vec![0.0; 6]);
-        assert_eq!(steps, 400, "HalfCheetah never ends an episode early");
-        assert!(ret < 0.0, "a cheetah on its knees for most of 400 steps loses, got {ret}");
+        assert_eq!(steps, MAX_EPISODE_STEPS, "HalfCheetah never ends an episode early");
+        assert!((-1425.0..-1290.0).contains(&ret), "a limp cheetah returned {ret}, PyBullet's about −1 356");
     }
 
     #[test]
