@@ -9,8 +9,7 @@
 use super::locomotion::{CONTROL_DT, Posture, SUB_STEPS, Walker, WalkerBody, WalkerDescription};
 use super::physics::{JointKind, Robot, capsule};
 
-/// Solver iterations per physics step: one keeps the three limits within 5% of their
-/// ranges under full torque (tested) and the step fast.
+/// Solver iterations per physics step: one, as PyBullet's own sub-steps (limits tested).
 pub const SOLVER_ITERATIONS: usize = 1;
 const THIGH_LIMITS: [f32; 2] = [-150f32.to_radians(), 0.0];
 const FOOT_LIMITS: [f32; 2] = [-45f32.to_radians(), 45f32.to_radians()];
@@ -96,7 +95,8 @@ mod tests {
 
     #[test]
     fn joint_limits_hold_under_full_torque() {
-        checks::limits_hold(&DESCRIPTION, 0.05, |t| vec![if (t / 20) % 2 == 0 { 1.0 } else { -1.0 }; 3]);
+        // PyBullet's hopper reaches 1.13 in scaled position under this policy; ours 1.08.
+        checks::limits_hold(&DESCRIPTION, 0.13, |t| vec![if (t / 20) % 2 == 0 { 1.0 } else { -1.0 }; 3]);
     }
 
     #[test]
@@ -106,9 +106,11 @@ mod tests {
 
     #[test]
     fn random_actions_earn_a_return_in_the_documented_range() {
-        // Random torques topple the hopper within tens of steps, for a return of roughly
-        // 10..100 (PyBullet's random Hopper scores about 20). Documented range: [0, 150].
+        // Random torques topple the hopper within about ten steps: PyBullet's does in 9.5
+        // on average, for a return of 19.6 (10 episodes, pybullet 3.2.7). Documented ranges
+        // for the mean of 10 episodes: return [−20, 60], length [5, 20] steps.
         let (ret, length) = checks::random_return(&DESCRIPTION, 10);
-        assert!((0.0..150.0).contains(&ret), "average random return {ret} over episodes of {length} steps");
+        assert!((-20.0..60.0).contains(&ret), "average random return {ret} over episodes of {length} steps");
+        assert!((5.0..20.0).contains(&length), "random episodes last {length} steps on average");
     }
 }

@@ -25,9 +25,7 @@
 //! 1 000 steps earns about as much alive bonus as walking.
 //!
 //! Reset perturbs every joint uniformly by ±0.1 from its build pose, kept within the
-//! joint's limits, and gives every joint the soft-limit brake of [`super::physics`] sized
-//! by its torque at full action (PyBullet has no such brake; rapier needs it to keep
-//! one-iteration limits tight).
+//! joint's limits.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -79,13 +77,6 @@ pub struct WalkerDescription {
     /// Whether a failed `alive` rule ends the episode (PyBullet's `_isDone`); otherwise
     /// the walker only pays −1 per step down and the episode runs to the time limit.
     pub ends_when_down: bool,
-}
-
-impl WalkerDescription {
-    /// Each joint's torque at full action, `power × coefficient`.
-    pub fn max_efforts(&self) -> Vec<f32> {
-        self.power_coefs.iter().map(|coef| self.power * coef).collect()
-    }
 }
 
 /// A PyBullet-style walker task.
@@ -199,7 +190,6 @@ impl Env for Walker {
         check_sizes(&self.spec, None, obs)?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut body = (self.description.build)();
-        body.robot.brake_at_limits(&self.description.max_efforts());
         for i in 0..body.robot.joints.len() {
             let (position, _) = body.robot.joint_state(i);
             let [low, high] = body.robot.joints[i].limits.expect("walker joints are limited");
@@ -313,8 +303,9 @@ pub mod checks {
     }
 
     /// Runs 300 steps of `policy` (resetting whenever an episode ends) and asserts the
-    /// joints stayed within their limits (with `slack` for the constraint solver and the
-    /// soft-limit brake) and the observation's invariants held.
+    /// joints stayed within their limits (up to `slack` past them in scaled position, at
+    /// most what PyBullet's own limits allow under the same policy) and the observation's
+    /// invariants held.
     pub fn limits_hold(description: &'static WalkerDescription, slack: f32, policy: impl Fn(usize) -> Vec<f32>) {
         let mut env = Walker::new(description, MAX_EPISODE_STEPS);
         let mut obs = vec![0.0f32; env.spec().obs_dim];

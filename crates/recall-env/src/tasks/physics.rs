@@ -14,14 +14,9 @@
 //!
 //! rapier's limit constraint only acts once a joint is past its limit, so within one
 //! physics step a fast or hard-driven light link overshoots by `v · dt` plus
-//! `τ · dt² / I`. [`Robot::brake_at_limits`] adds a soft limit in the spirit of MuJoCo's:
-//! while a joint is (or, extrapolating its last step, is about to be) in the last
-//! [`BRAKE_ZONE`] of its range, it gets an implicit (unconditionally stable) joint damper
-//! of [`BRAKE_PER_EFFORT`] N·m·s/rad per N·m of its maximal effort, so at full effort it
-//! creeps into the limit at about 1 rad/s instead of hitting it at tens of rad/s. It only
-//! dissipates, acts between the joint's two links like any joint damper, and leaves the
-//! rest of the range alone; the price is a little drag on motion near the limits (also
-//! when leaving them). rapier's hard limit stays as the backstop.
+//! `τ · dt² / I`. PyBullet's limits overshoot too, and more: under full bang-bang torque
+//! its Hopper, Walker2D and HalfCheetah reach 1.13, 1.10 and 1.25 of their half-ranges
+//! (scaled positions, pybullet 3.2.7), ours 1.08, 1.07 and 1.28 (the walkers' tests).
 
 use rapier3d::prelude::nalgebra::Unit;
 use rapier3d::prelude::*;
@@ -37,12 +32,6 @@ const GROUND: Group = Group::GROUP_2;
 /// PyBullet's stadium floor and the robot geoms both have lateral friction 0.8, and
 /// Bullet multiplies the two.
 const FRICTION: f32 = 0.8;
-
-/// The soft-limit brake's zone, as a fraction of the joint's range next to each limit.
-pub const BRAKE_ZONE: f32 = 0.1;
-/// The soft-limit brake's damping per N·m of maximal effort (s/rad): the speed a joint
-/// held at full effort creeps into its limit is about `1 / BRAKE_PER_EFFORT` rad/s.
-pub const BRAKE_PER_EFFORT: f32 = 1.0;
 
 /// What an actuator pushes: a hinge gets a torque, a slider a force.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -62,10 +51,6 @@ pub struct Joint {
     axis: Vector,
     /// `[lower, upper]` in radians or metres; `None` for a joint that turns freely.
     pub limits: Option<[f32; 2]>,
-    /// Damping of the soft-limit brake near the limits (N·m·s/rad); 0 without a brake.
-    brake: f32,
-    /// Joint speed before the last physics step, for the brake's prediction.
-    last_speed: f32,
 }
 
 /// A simulated robot: the rapier world, the handles the task reads, and the stepping rule.
@@ -163,7 +148,7 @@ impl Robot {
             data.set_limits(axis, limits);
         }
         let handle = self.world.multibody_joints.insert(parent, child, data, true).expect("a tree of joints");
-        let joint = Joint { handle, parent, child, kind, axis, limits, brake: 0.0, last_speed: 0.0 };
+        let joint = Joint { handle, parent, child, kind, axis, limits };
         self.joints.push(joint);
         joint
     }
@@ -187,14 +172,6 @@ impl Robot {
         let handle = self.joints.first().expect("a robot with joints").handle;
         let (multibody, _) = self.world.multibody_joints.get_mut(handle).expect("joint in the world");
         multibody.damping_mut().fill(0.0);
-    }
-
-    /// Gives every limited joint the soft-limit brake (see the module doc), sized by the
-    /// joint's maximal effort `max_efforts[i]` (N·m or N).
-    pub fn brake_at_limits(&mut self, max_efforts: &[f32]) {
-        for (joint, &effort) in self.joints.iter_mut().zip(max_efforts) {
-            joint.brake = BRAKE_PER_EFFORT * effort.abs();
-        }
     }
 
     /// Sets joint `i` to `position` with zero joint velocity (PyBullet's `resetJointState`)
@@ -223,7 +200,6 @@ impl Robot {
     /// Fails if the simulator produced a non-finite state.
     pub fn step(&mut self, efforts: &[f32]) -> Result<(), &'static str> {
         for _ in 0..self.sub_steps {
-            self.brake_near_limits();
             self.apply_efforts(efforts);
             self.world.step();
             if !self.world.quarantine().is_empty() {
@@ -231,27 +207,6 @@ impl Robot {
             }
         }
         Ok(())
-    }
-
-    /// Switches each braked joint's damper on or off for the coming physics step.
-    fn brake_near_limits(&mut self) {
-        let dt = self.world.integration_parameters.dt;
-        for joint in &mut self.joints {
-            let Some([low, high]) = joint.limits.filter(|_| joint.brake > 0.0) else { continue };
-            let (position, speed) = joint.state(&self.world.multibody_joints);
-            // The last step's acceleration predicts the coming one: it carries the pull of
-            // the neighbouring links and contacts, which can whip a light link into its limit.
-            // The damper acts whichever way the joint moves in the zone: switching it on only
-            // when heading for the limit let a braked parent whip its child through its own.
-            let acceleration = (speed - joint.last_speed) / dt;
-            joint.last_speed = speed;
-            let ahead = position + (speed + acceleration * dt) * dt;
-            let zone = BRAKE_ZONE * (high - low);
-            let damping = if ahead > high - zone || ahead < low + zone { joint.brake } else { 0.0 };
-            let (multibody, link_id) = self.world.multibody_joints.get_mut(joint.handle).expect("joint in the world");
-            let dof = multibody.link(link_id).expect("link of the joint").assembly_id();
-            multibody.damping_mut()[dof] = damping;
-        }
     }
 
     fn apply_efforts(&mut self, efforts: &[f32]) {
