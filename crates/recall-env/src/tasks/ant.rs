@@ -101,7 +101,7 @@ mod tests {
     #[test]
     fn the_total_mass_is_pybullets() {
         // torso 65.45, each leg 7.83 + 7.83 (aux) + 13.52 (foot).
-        checks::total_mass_is_pybullets(&DESCRIPTION, 182.17);
+        checks::total_mass_is_pybullets(&DESCRIPTION, 182.176);
     }
 
     #[test]

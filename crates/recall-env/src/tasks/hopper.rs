@@ -59,7 +59,7 @@ mod tests {
     #[test]
     fn the_total_mass_is_pybullets() {
         // torso 3.67, thigh 4.06, leg 2.78, foot 5.32.
-        checks::total_mass_is_pybullets(&DESCRIPTION, 15.83);
+        checks::total_mass_is_pybullets(&DESCRIPTION, 15.820);
     }
 
     #[test]

@@ -199,7 +199,7 @@ mod tests {
 
     /// With no push and no damping, energy stays within 1% of `m g l` of a pole over 15
     /// steps. It drifts by up to 0.63%; PyBullet's own double pendulum by 0.73%
-    /// (`benches/pybullet_energy_drift.py`).
+    /// (`benches/pybullet_reference.py`).
     #[test]
     fn a_passive_double_pendulum_conserves_energy_over_a_short_horizon() {
         let (mut robot, _) = build();

@@ -178,7 +178,7 @@ mod tests {
 
     /// With no push and no damping, rapier's integrator keeps the cart-pole's energy to
     /// within 1% of `m g l` of the pole over 20 steps (0.33 s). It drifts by up to 0.62%;
-    /// PyBullet's own cart-pole by 0.55% (`benches/pybullet_energy_drift.py`).
+    /// PyBullet's own cart-pole by 0.55% (`benches/pybullet_reference.py`).
     #[test]
     fn a_passive_cart_pole_conserves_energy_over_a_short_horizon() {
         let mut robot = build();

@@ -281,7 +281,7 @@ pub mod checks {
     }
 
     /// The robot's total mass is PyBullet's for the same task (`getDynamicsInfo` summed
-    /// over the links, pybullet 3.2.7), within 0.1%.
+    /// over the links, as `benches/pybullet_reference.py` prints it), within 0.1%.
     pub fn total_mass_is_pybullets(description: &'static WalkerDescription, pybullet: f32) {
         let body = (description.build)();
         let mass: f32 = body.parts.iter().map(|&p| body.robot.body(p).mass()).sum();

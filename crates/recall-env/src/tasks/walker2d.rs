@@ -60,7 +60,7 @@ mod tests {
     #[test]
     fn the_total_mass_is_pybullets() {
         // torso 3.67, thighs 4.06, legs 2.78, feet 3.17.
-        checks::total_mass_is_pybullets(&DESCRIPTION, 23.69);
+        checks::total_mass_is_pybullets(&DESCRIPTION, 23.677);
     }
 
     #[test]

@@ -1,0 +1,140 @@
+"""PyBullet's own figures that Recall's rapier3d tasks are checked against: the tests of
+`crates/recall-env/src/tasks/` and the tables of docs/results.md and docs/benchmarks.md
+quote what this prints (pybullet 3.2.7). Run in the venv of pybullet_env_steps.py:
+
+    target/pybullet-venv/bin/python crates/recall-env/benches/pybullet_reference.py
+
+It prints, per task:
+- the pendulums' largest energy change with no push (the cart at rest at the centre, the
+  hinges at 0.15 rad, or 0.1 and -0.1 rad, for 20 or 15 control steps of 0.0165 s);
+- each walker's total mass (`getDynamicsInfo` over its links);
+- the mean return and length of 10 episodes of uniform random actions (seeds 0-9);
+- the largest scaled joint position under full bang-bang torque, 300 steps from seed 3;
+- HalfCheetah's return with zero action (seeds 0-2).
+"""
+import gym.envs.registration as registration
+import numpy as np
+
+
+class _OldRegistry(dict):
+    """pybullet_envs registers through `registry.env_specs`, which gym 0.26 no longer has."""
+
+    @property
+    def env_specs(self):
+        return self
+
+
+registration.registry = _OldRegistry(registration.registry)
+
+import pybullet_envs.gym_locomotion_envs as locomotion  # noqa: E402
+import pybullet_envs.gym_pendulum_envs as pendulums  # noqa: E402
+
+GRAVITY = 9.8
+WALKERS = {
+    "Hopper": (locomotion.HopperBulletEnv, 20),
+    "Walker2D": (locomotion.Walker2DBulletEnv, 20),
+    "HalfCheetah": (locomotion.HalfCheetahBulletEnv, 10),
+    "Ant": (locomotion.AntBulletEnv, 10),
+}
+
+
+def mechanical_energy(client, body):
+    """Kinetic plus potential energy of every link with a mass (the rail has none)."""
+    energy = 0.0
+    for link in range(client.getNumJoints(body)):
+        mass, _, inertia = client.getDynamicsInfo(body, link)[:3]
+        if mass == 0:
+            continue
+        state = client.getLinkState(body, link, computeLinkVelocity=1)
+        position, orientation, v, w = state[0], state[1], np.array(state[6]), np.array(state[7])
+        rotation = np.array(client.getMatrixFromQuaternion(orientation)).reshape(3, 3)
+        world_inertia = rotation @ np.diag(inertia) @ rotation.T
+        energy += 0.5 * mass * v.dot(v) + 0.5 * w.dot(world_inertia @ w) + mass * GRAVITY * position[2]
+    return energy
+
+
+def energy_drift(env_class, hinge_angles, steps):
+    env = env_class()
+    env.reset()
+    robot = env.robot
+    joints = [robot.slider, robot.j1] + ([robot.j2] if hasattr(robot, "j2") else [])
+    joints[0].reset_current_position(0, 0)
+    for joint, angle in zip(joints[1:], hinge_angles):
+        joint.reset_current_position(angle, 0)
+    body = robot.slider.bodies[robot.slider.bodyIndex]
+    start = mechanical_energy(env._p, body)
+    largest = 0.0
+    for _ in range(steps):
+        for joint in joints:
+            joint.set_motor_torque(0)
+        env._p.stepSimulation()
+        largest = max(largest, abs(mechanical_energy(env._p, body) - start))
+    return largest
+
+
+def total_mass(env):
+    client = env._p
+    return sum(
+        client.getDynamicsInfo(body, link)[0]
+        for body in range(client.getNumBodies())
+        for link in range(-1, client.getNumJoints(body))
+    )
+
+
+def random_episodes(env, episodes=10):
+    rng = np.random.default_rng(7)
+    returns, lengths = [], []
+    for seed in range(episodes):
+        env.seed(seed)
+        env.reset()
+        ret, length = 0.0, 0
+        for length in range(1, 1001):
+            _, reward, done, _ = env.step(rng.uniform(-1, 1, env.action_space.shape[0]))
+            ret += reward
+            if done:
+                break
+        returns.append(ret)
+        lengths.append(length)
+    return np.mean(returns), np.mean(lengths)
+
+
+def bang_bang_overshoot(env, period):
+    env.seed(3)
+    env.reset()
+    n = env.action_space.shape[0]
+    largest = 0.0
+    for t in range(300):
+        _, _, done, _ = env.step(np.full(n, 1.0 if (t // period) % 2 == 0 else -1.0))
+        scaled = [joint.current_relative_position()[0] for joint in env.robot.ordered_joints]
+        largest = max(largest, np.abs(scaled).max())
+        if done:
+            env.reset()
+    return largest
+
+
+def limp_return(env, seed):
+    env.seed(seed)
+    env.reset()
+    return sum(env.step(np.zeros(env.action_space.shape[0]))[1] for _ in range(1000))
+
+
+def main():
+    for name, env_class, angles, steps in [
+        ("InvertedPendulum", pendulums.InvertedPendulumBulletEnv, [0.15], 20),
+        ("InvertedDoublePendulum", pendulums.InvertedDoublePendulumBulletEnv, [0.1, -0.1], 15),
+    ]:
+        print(f"{name}: largest energy change over {steps} steps {energy_drift(env_class, angles, steps):.4f} J")
+    for name, (env_class, period) in WALKERS.items():
+        env = env_class()
+        env.reset()
+        ret, length = random_episodes(env)
+        print(
+            f"{name}: total mass {total_mass(env):.3f} kg; random return {ret:.1f}, length {length:.1f}; "
+            f"bang-bang largest scaled joint position {bang_bang_overshoot(env, period):.3f}"
+        )
+    env = locomotion.HalfCheetahBulletEnv()
+    print("HalfCheetah: zero-action returns", [round(limp_return(env, seed), 1) for seed in range(3)])
+
+
+if __name__ == "__main__":
+    main()
