@@ -10,7 +10,8 @@ It prints, per task:
 - each walker's total mass (`getDynamicsInfo` over its links);
 - the mean return and length of 10 episodes of uniform random actions (seeds 0-9);
 - the largest scaled joint position under full bang-bang torque, 300 steps from seed 3;
-- HalfCheetah's return with zero action (seeds 0-2).
+- how long zero action keeps each walker up (seeds 0-4), and HalfCheetah's return with
+  zero action (seeds 0-2).
 """
 import gym.envs.registration as registration
 import numpy as np
@@ -118,6 +119,15 @@ def limp_return(env, seed):
     return sum(env.step(np.zeros(env.action_space.shape[0]))[1] for _ in range(1000))
 
 
+def limp_length(env, seed):
+    env.seed(seed)
+    env.reset()
+    for length in range(1, 1001):
+        if env.step(np.zeros(env.action_space.shape[0]))[2]:
+            return length
+    return 1000
+
+
 def main():
     for name, env_class, angles, steps in [
         ("InvertedPendulum", pendulums.InvertedPendulumBulletEnv, [0.15], 20),
@@ -130,7 +140,8 @@ def main():
         ret, length = random_episodes(env)
         print(
             f"{name}: total mass {total_mass(env):.3f} kg; random return {ret:.1f}, length {length:.1f}; "
-            f"bang-bang largest scaled joint position {bang_bang_overshoot(env, period):.3f}"
+            f"bang-bang largest scaled joint position {bang_bang_overshoot(env, period):.3f}; "
+            f"zero-action lengths {[limp_length(env, seed) for seed in range(5)]}"
         )
     env = locomotion.HalfCheetahBulletEnv()
     print("HalfCheetah: zero-action returns", [round(limp_return(env, seed), 1) for seed in range(3)])
