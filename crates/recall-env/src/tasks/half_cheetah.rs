@@ -25,8 +25,8 @@ const DENSITY: f32 = 1000.0;
 /// The feet's `<inertial mass="10"/>` in PyBullet's file (kg).
 const FOOT_MASS: f32 = 10.0;
 
-/// Solver iterations per physics step: one, PyBullet's own 4 sub-steps; the limits then
-/// overshoot less than PyBullet's (see `joint_limits_hold_under_full_torque`).
+/// Solver iterations per physics step: one, as PyBullet's own sub-steps; the limits then
+/// overshoot about as much as PyBullet's (see `joint_limits_hold_under_full_torque`).
 pub const SOLVER_ITERATIONS: usize = 1;
 /// As PyBullet reports it for `HalfCheetahBulletEnv-v0` (`getDynamicsInfo`, pybullet 3.2.7):
 /// torso 9.457, bthigh 2.336, bshin 2.402, bfoot 10, fthigh 2.176, fshin 1.817, ffoot 10.
