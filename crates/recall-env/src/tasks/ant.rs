@@ -16,13 +16,13 @@
 //!
 //! Differences from PyBullet: the fixed auxiliary capsules are geoms of the torso body
 //! rather than separate links, so the mean position (for progress and heading) is over the
-//! torso and the eight jointed links, not PyBullet's thirteen links; inertias are the
-//! geoms' exact ones rather than Bullet's bounding-box approximation; the legs do not
+//! torso and the eight jointed links, not PyBullet's thirteen links (their inertias are
+//! PyBullet's, the auxiliary links' summed into the torso's); the legs do not
 //! collide with each other. At reset the ankles start at their 30° limit (PyBullet starts
 //! them near 0°, outside their range, and lets the limit push them in).
 
 use super::locomotion::{CONTROL_DT, Posture, SUB_STEPS, Walker, WalkerBody, WalkerDescription};
-use super::physics::{JointKind, Robot, capsule};
+use super::physics::{Inertia, JointKind, Robot, capsule};
 
 /// Solver iterations per physics step: one, as PyBullet's own sub-steps (limits tested).
 pub const SOLVER_ITERATIONS: usize = 1;
@@ -31,6 +31,14 @@ const TORSO_Z: f32 = 0.75;
 const RADIUS: f32 = 0.08;
 const HIP_LIMITS: [f32; 2] = [-40f32.to_radians(), 40f32.to_radians()];
 const ANKLE_RANGE: [f32; 2] = [30f32.to_radians(), 100f32.to_radians()];
+/// PyBullet's moments of inertia (kg·m², `getDynamicsInfo`), see [`Inertia`]. The torso is
+/// PyBullet's sphere (1.6362 each way) plus its four fixed auxiliary links (0.16394,
+/// 0.16394, 0.2527 about their centroids, 7.8316 kg, 0.1 m out along x and y), summed by
+/// parallel axes: 1.6362 + 4 × (0.16394 + 7.8316 × 0.01) about x and y, 1.6362 + 4 ×
+/// (0.2527 + 7.8316 × 0.02) about z; their products of inertia cancel.
+const TORSO_INERTIA: Inertia = Inertia::at_centroid([2.6052, 2.6052, 3.2735]);
+const HIP_INERTIA: Inertia = Inertia::at_centroid([0.16394, 0.16394, 0.2527]);
+const FOOT_INERTIA: Inertia = Inertia::at_centroid([0.52632, 0.52632, 0.92286]);
 
 pub const DESCRIPTION: WalkerDescription = WalkerDescription {
     name: "Ant",
@@ -71,15 +79,15 @@ pub fn build() -> WalkerBody {
     robot.add_ground();
     let mut torso_geoms = vec![rapier3d::prelude::ColliderBuilder::ball(0.25)];
     torso_geoms.extend(LEGS.iter().map(|leg| capsule([0.0; 3], along(leg, 1.0), RADIUS)));
-    let torso = robot.add_body([0.0, 0.0, TORSO_Z], DENSITY, &torso_geoms);
+    let torso = robot.add_body([0.0, 0.0, TORSO_Z], DENSITY, &torso_geoms, TORSO_INERTIA);
     let mut parts = vec![torso.body];
     let mut feet = Vec::with_capacity(4);
     for leg in &LEGS {
         let hip_at = at_torso_height(along(leg, 1.0));
-        let hip = robot.add_body(hip_at, DENSITY, &[capsule([0.0; 3], along(leg, 1.0), RADIUS)]);
+        let hip = robot.add_body(hip_at, DENSITY, &[capsule([0.0; 3], along(leg, 1.0), RADIUS)], HIP_INERTIA);
         robot.add_joint(JointKind::Hinge, torso.body, hip.body, hip_at, [0.0, 0.0, 1.0], Some(HIP_LIMITS));
         let ankle_at = at_torso_height(along(leg, 2.0));
-        let foot = robot.add_body(ankle_at, DENSITY, &[capsule([0.0; 3], along(leg, 2.0), RADIUS)]);
+        let foot = robot.add_body(ankle_at, DENSITY, &[capsule([0.0; 3], along(leg, 2.0), RADIUS)], FOOT_INERTIA);
         robot.add_joint(JointKind::Hinge, hip.body, foot.body, ankle_at, leg.ankle_axis, Some(leg.ankle_limits));
         parts.extend([hip.body, foot.body]);
         feet.push(foot.collider);

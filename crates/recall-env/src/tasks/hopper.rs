@@ -7,13 +7,19 @@
 //! (the foot's ground contact); see [`super::locomotion`].
 
 use super::locomotion::{CONTROL_DT, Posture, SUB_STEPS, Walker, WalkerBody, WalkerDescription};
-use super::physics::{JointKind, Robot, capsule};
+use super::physics::{Inertia, JointKind, Robot, capsule};
 
 /// Solver iterations per physics step: one, as PyBullet's own sub-steps (limits tested).
 pub const SOLVER_ITERATIONS: usize = 1;
 const THIGH_LIMITS: [f32; 2] = [-150f32.to_radians(), 0.0];
 const FOOT_LIMITS: [f32; 2] = [-45f32.to_radians(), 45f32.to_radians()];
 const AXIS: [f32; 3] = [0.0, -1.0, 0.0];
+/// PyBullet's moments of inertia (kg·m², `getDynamicsInfo`) about each link's centroid;
+/// see [`Inertia`].
+pub const TORSO_INERTIA: Inertia = Inertia::at_centroid([0.11264, 0.11264, 0.019792]);
+pub const THIGH_INERTIA: Inertia = Inertia::at_centroid([0.14517, 0.14517, 0.021913]);
+pub const LEG_INERTIA: Inertia = Inertia::at_centroid([0.1069, 0.1069, 0.011867]);
+const FOOT_INERTIA: Inertia = Inertia::at_centroid([0.035437, 0.17191, 0.17191]);
 
 pub const DESCRIPTION: WalkerDescription = WalkerDescription {
     name: "Hopper",
@@ -28,10 +34,10 @@ pub const DESCRIPTION: WalkerDescription = WalkerDescription {
 pub fn build() -> WalkerBody {
     let mut robot = Robot::new(CONTROL_DT, SUB_STEPS, SOLVER_ITERATIONS);
     robot.add_ground();
-    let torso = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0, 0.0, 1.45], [0.0, 0.0, 1.05], 0.05)]);
-    let thigh = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0, 0.0, 1.05], [0.0, 0.0, 0.6], 0.05)]);
-    let leg = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0, 0.0, 0.6], [0.0, 0.0, 0.1], 0.04)]);
-    let foot = robot.add_body([0.0; 3], 1000.0, &[capsule([-0.13, 0.0, 0.1], [0.26, 0.0, 0.1], 0.06)]);
+    let torso = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0, 0.0, 1.45], [0.0, 0.0, 1.05], 0.05)], TORSO_INERTIA);
+    let thigh = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0, 0.0, 1.05], [0.0, 0.0, 0.6], 0.05)], THIGH_INERTIA);
+    let leg = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0, 0.0, 0.6], [0.0, 0.0, 0.1], 0.04)], LEG_INERTIA);
+    let foot = robot.add_body([0.0; 3], 1000.0, &[capsule([-0.13, 0.0, 0.1], [0.26, 0.0, 0.1], 0.06)], FOOT_INERTIA);
     robot.add_planar_root(torso.body);
     robot.add_joint(JointKind::Hinge, torso.body, thigh.body, [0.0, 0.0, 1.05], AXIS, Some(THIGH_LIMITS));
     robot.add_joint(JointKind::Hinge, thigh.body, leg.body, [0.0, 0.0, 0.6], AXIS, Some(THIGH_LIMITS));
@@ -95,7 +101,8 @@ mod tests {
 
     #[test]
     fn joint_limits_hold_under_full_torque() {
-        // PyBullet's hopper reaches 1.13 in scaled position under this policy; ours 1.08.
+        // PyBullet's hopper reaches 1.13 in scaled position under this policy; ours 1.07
+        // (`benches/physics_reference.rs` prints both).
         checks::limits_hold(&DESCRIPTION, 0.13, |t| vec![if (t / 20) % 2 == 0 { 1.0 } else { -1.0 }; 3]);
     }
 
@@ -107,8 +114,8 @@ mod tests {
     #[test]
     fn random_actions_earn_a_return_in_the_documented_range() {
         // Random torques topple the hopper within about ten steps: PyBullet's does in 9.5
-        // on average, for a return of 19.6 (10 episodes, pybullet 3.2.7). Documented ranges
-        // for the mean of 10 episodes: return [−20, 60], length [5, 20] steps.
+        // on average, for a return of 19.6 (10 episodes, pybullet 3.2.7); ours in 14.9, for
+        // 2.6 (`benches/physics_reference.rs`). Documented ranges for the mean of 10 episodes: return [−20, 60], length [5, 20] steps.
         let (ret, length) = checks::random_return(&DESCRIPTION, 10);
         assert!((-20.0..60.0).contains(&ret), "average random return {ret} over episodes of {length} steps");
         assert!((5.0..20.0).contains(&length), "random episodes last {length} steps on average");

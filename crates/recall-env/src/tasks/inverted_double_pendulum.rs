@@ -16,25 +16,32 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::RigidBodyHandle;
 
-use super::physics::{JointKind, Robot, capsule};
+use super::physics::{Inertia, JointKind, Robot, capsule};
 use crate::env::{ActionBounds, Env, EnvError, Step, TaskSpec, check_sizes};
 
 pub const MAX_EPISODE_STEPS: usize = 1000;
 pub const CONTROL_DT: f32 = 0.0165;
+/// Solver iterations (rapier's sub-steps) per physics step: three keep the energy error
+/// near PyBullet's own (docs/benchmarks.md) and the step 5× faster than PyBullet's.
+pub const SOLVER_ITERATIONS: usize = 3;
 /// Newtons per unit action (PyBullet's `set_motor_torque(200 * a)` on the slider).
 pub const FORCE: f32 = 200.0;
 pub const ALIVE_BONUS: f64 = 10.0;
+/// PyBullet's moments of inertia (kg·m², `getDynamicsInfo`) of the cart and of each pole,
+/// about their centroids; see [`Inertia`].
+const CART_INERTIA: Inertia = Inertia::at_centroid([0.069813, 0.17453, 0.17453]);
+const POLE_INERTIA: Inertia = Inertia::at_centroid([0.21756, 0.21756, 0.020224]);
 const SLIDER: usize = 0;
 const HINGE: usize = 1;
 const HINGE2: usize = 2;
 
 /// The physics world (joints: slider, hinge, hinge2) and the second pole's body.
 pub fn build() -> (Robot, RigidBodyHandle) {
-    let mut robot = Robot::new(CONTROL_DT, 1, 4);
+    let mut robot = Robot::new(CONTROL_DT, 1, SOLVER_ITERATIONS);
     let anchor = robot.add_anchor();
-    let cart = robot.add_body([0.0; 3], 1000.0, &[capsule([-0.1, 0.0, 0.0], [0.1, 0.0, 0.0], 0.1)]);
-    let pole = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0; 3], [0.0, 0.0, 0.6], 0.045)]);
-    let pole2 = robot.add_body([0.0, 0.0, 0.6], 1000.0, &[capsule([0.0; 3], [0.0, 0.0, 0.6], 0.045)]);
+    let cart = robot.add_body([0.0; 3], 1000.0, &[capsule([-0.1, 0.0, 0.0], [0.1, 0.0, 0.0], 0.1)], CART_INERTIA);
+    let pole = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0; 3], [0.0, 0.0, 0.6], 0.045)], POLE_INERTIA);
+    let pole2 = robot.add_body([0.0, 0.0, 0.6], 1000.0, &[capsule([0.0; 3], [0.0, 0.0, 0.6], 0.045)], POLE_INERTIA);
     robot.add_joint(JointKind::Slider, anchor, cart.body, [0.0; 3], [1.0, 0.0, 0.0], Some([-1.0, 1.0]));
     robot.add_joint(JointKind::Hinge, cart.body, pole.body, [0.0; 3], [0.0, 1.0, 0.0], None);
     robot.add_joint(JointKind::Hinge, pole.body, pole2.body, [0.0, 0.0, 0.6], [0.0, 1.0, 0.0], None);
@@ -198,7 +205,7 @@ mod tests {
     }
 
     /// With no push and no damping, energy stays within 1% of `m g l` of a pole over 15
-    /// steps. It drifts by up to 0.63%; PyBullet's own double pendulum by 0.73%
+    /// steps. It drifts by up to 0.59%; PyBullet's own double pendulum by 0.73%
     /// (`benches/pybullet_reference.py`).
     #[test]
     fn a_passive_double_pendulum_conserves_energy_over_a_short_horizon() {

@@ -14,24 +14,31 @@ use std::f32::consts::FRAC_PI_2;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::physics::{JointKind, Robot, capsule};
+use super::physics::{Inertia, JointKind, Robot, capsule};
 use crate::env::{ActionBounds, Env, EnvError, Step, TaskSpec, check_sizes};
 
 pub const MAX_EPISODE_STEPS: usize = 1000;
 pub const CONTROL_DT: f32 = 0.0165;
+/// Solver iterations (rapier's sub-steps) per physics step: three keep the energy error
+/// near PyBullet's own (docs/benchmarks.md) and the step 5× faster than PyBullet's.
+pub const SOLVER_ITERATIONS: usize = 3;
 /// Newtons per unit action (PyBullet's `set_motor_torque(100 * a)` on the slider).
 pub const FORCE: f32 = 100.0;
 /// The episode ends once `|θ|` exceeds this.
 pub const MAX_ANGLE: f32 = 0.2;
+/// PyBullet's moments of inertia (kg·m², `getDynamicsInfo`) of the cart and the pole,
+/// about their centroids; see [`Inertia`].
+const CART_INERTIA: Inertia = Inertia::at_centroid([0.069813, 0.17453, 0.17453]);
+const POLE_INERTIA: Inertia = Inertia::at_centroid([0.26639, 0.26654, 0.026651]);
 const SLIDER: usize = 0;
 const HINGE: usize = 1;
 
 /// The physics world of the task: joint 0 the slider, joint 1 the hinge.
 pub fn build() -> Robot {
-    let mut robot = Robot::new(CONTROL_DT, 1, 4);
+    let mut robot = Robot::new(CONTROL_DT, 1, SOLVER_ITERATIONS);
     let anchor = robot.add_anchor();
-    let cart = robot.add_body([0.0; 3], 1000.0, &[capsule([-0.1, 0.0, 0.0], [0.1, 0.0, 0.0], 0.1)]);
-    let pole = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0; 3], [0.001, 0.0, 0.6], 0.049)]);
+    let cart = robot.add_body([0.0; 3], 1000.0, &[capsule([-0.1, 0.0, 0.0], [0.1, 0.0, 0.0], 0.1)], CART_INERTIA);
+    let pole = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0; 3], [0.001, 0.0, 0.6], 0.049)], POLE_INERTIA);
     robot.add_joint(JointKind::Slider, anchor, cart.body, [0.0; 3], [1.0, 0.0, 0.0], Some([-1.0, 1.0]));
     robot.add_joint(JointKind::Hinge, cart.body, pole.body, [0.0; 3], [0.0, 1.0, 0.0], Some([-FRAC_PI_2, FRAC_PI_2]));
     robot.remove_joint_damping();

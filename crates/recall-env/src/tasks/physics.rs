@@ -16,7 +16,8 @@
 //! physics step a fast or hard-driven light link overshoots by `v · dt` plus
 //! `τ · dt² / I`. PyBullet's limits overshoot too, and more: under full bang-bang torque
 //! its Hopper, Walker2D and HalfCheetah reach 1.13, 1.10 and 1.25 of their half-ranges
-//! (scaled positions, pybullet 3.2.7), ours 1.08, 1.07 and 1.28 (the walkers' tests).
+//! (scaled positions, pybullet 3.2.7), ours 1.07, 1.06 and 1.25
+//! (`benches/physics_reference.rs`).
 
 use rapier3d::prelude::nalgebra::Unit;
 use rapier3d::prelude::*;
@@ -32,6 +33,28 @@ const GROUND: Group = Group::GROUP_2;
 /// PyBullet's stadium floor and the robot geoms both have lateral friction 0.8, and
 /// Bullet multiplies the two.
 const FRICTION: f32 = 0.8;
+
+/// How a body's mass is spread, as PyBullet's MJCF importer spreads it (`getDynamicsInfo`),
+/// which is not how the geometry spreads it: Bullet takes each link's moments of inertia
+/// from the box around its geoms (grown by its 0.04 m collision margin around `fromto`
+/// capsules), 1.2–2× the geoms' exact moments, and in files with local coordinates
+/// (HalfCheetah's) it puts the centre of mass at the body's origin, its joint, rather
+/// than at the geoms. The tasks take the moments PyBullet reports, so that their links
+/// swing as PyBullet's do.
+#[derive(Debug, Clone, Copy)]
+pub struct Inertia {
+    /// Principal moments about the body frame's x, y and z axes (kg·m²).
+    pub moments: [f32; 3],
+    /// The centre of mass in the body frame; `None` for the geoms' own centroid.
+    pub centre: Option<[f32; 3]>,
+}
+
+impl Inertia {
+    /// PyBullet's moments, with the mass at the geoms' centroid.
+    pub const fn at_centroid(moments: [f32; 3]) -> Self {
+        Self { moments, centre: None }
+    }
+}
 
 /// What an actuator pushes: a hinge gets a torque, a slider a force.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -93,16 +116,31 @@ impl Robot {
     }
 
     /// A dynamic body with its frame at `origin` (world), made of `geoms` given in that frame.
-    /// Mass and inertia come from the geoms at `density`, as MuJoCo's `inertiafromgeom`.
-    pub fn add_body(&mut self, origin: [f32; 3], density: f32, geoms: &[ColliderBuilder]) -> BodyPart {
+    /// Its mass is the geoms' at `density`, as MuJoCo's `inertiafromgeom`; where the mass
+    /// sits and how it turns are PyBullet's (see [`Inertia`]).
+    pub fn add_body(
+        &mut self,
+        origin: [f32; 3],
+        density: f32,
+        geoms: &[ColliderBuilder],
+        inertia: Inertia,
+    ) -> BodyPart {
+        let geometry: MassProperties =
+            geoms.iter().map(|geom| geom.shape.mass_properties(density).transform_by(&geom.position)).sum();
+        let centre = inertia.centre.map_or(geometry.local_com, Vector::from);
+        let mass_properties = MassProperties::new(centre, geometry.mass(), Vector::from(inertia.moments));
         let body = self.world.insert_body(
-            RigidBodyBuilder::dynamic().translation(Vector::from(origin)).can_sleep(false).angular_damping(0.0),
+            RigidBodyBuilder::dynamic()
+                .translation(Vector::from(origin))
+                .additional_mass_properties(mass_properties)
+                .can_sleep(false)
+                .angular_damping(0.0),
         );
         let mut first = None;
         for geom in geoms {
             let geom = geom
                 .clone()
-                .density(density)
+                .density(0.0)
                 .friction(FRICTION)
                 .friction_combine_rule(CoefficientCombineRule::Multiply)
                 .collision_groups(InteractionGroups::new(ROBOT, GROUND, InteractionTestMode::And));
@@ -110,6 +148,9 @@ impl Robot {
             first.get_or_insert(handle);
         }
         let collider = first.expect("a body has at least one geom");
+        // rapier would otherwise take in the additional mass only at the first step.
+        let PhysicsWorld { bodies, colliders, .. } = &mut self.world;
+        bodies[body].recompute_mass_properties_from_colliders(colliders);
         BodyPart { body, collider }
     }
 
@@ -249,8 +290,8 @@ impl Robot {
         multibody.update_rigid_bodies(&mut self.world.bodies, true);
     }
 
-    /// Kinetic plus potential energy of every dynamic body (for conservation tests).
-    #[cfg(test)]
+    /// Kinetic plus potential energy of every dynamic body (for the conservation tests and
+    /// the `physics_reference` bench).
     pub fn mechanical_energy(&self) -> f64 {
         self.world
             .bodies
@@ -305,27 +346,28 @@ pub fn roll_pitch_yaw(q: &Rotation) -> [f32; 3] {
 mod tests {
     use super::*;
 
-    /// A lone hinged rod driven by a constant torque gains `τ·t/I` of angular speed.
+    /// A lone hinged rod driven by a constant torque gains `τ·t/I` of angular speed, with
+    /// `I` the given moment plus the geometry's mass at the given centre (parallel axes).
     #[test]
-    fn a_joint_torque_accelerates_by_torque_over_inertia() {
+    fn a_joint_torque_accelerates_by_torque_over_the_given_inertia() {
         let mut robot = Robot::new(0.01, 4, 4);
         robot.world.gravity = Vector::ZERO;
         let anchor = robot.add_anchor();
-        let rod = robot.add_body([0.0, 0.0, 0.0], 1000.0, &[capsule([0.0, 0.0, 0.0], [0.0, 0.0, 0.5], 0.05)]);
+        let inertia = Inertia { moments: [0.05, 0.03, 0.01], centre: Some([0.0, 0.0, 0.1]) };
+        let rod = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0; 3], [0.0, 0.0, 0.5], 0.05)], inertia);
         robot.add_joint(JointKind::Hinge, anchor, rod.body, [0.0; 3], [0.0, 1.0, 0.0], None);
         robot.remove_joint_damping();
-        let inertia = {
-            let body = robot.body(rod.body);
-            let com = body.center_of_mass();
-            let about_com = body.mass_properties().local_mprops.reconstruct_inertia_matrix();
-            // Rotation about y through the anchor (parallel-axis theorem).
-            about_com.y_axis.y + body.mass() * (com.x * com.x + com.z * com.z)
-        };
+        let mass = 1000.0 * std::f32::consts::PI * 0.05f32.powi(2) * (0.5 + 4.0 / 3.0 * 0.05);
+        assert!(
+            (robot.body(rod.body).mass() - mass).abs() < 1e-4 * mass,
+            "mass {} against the geometry's {mass}",
+            robot.body(rod.body).mass()
+        );
         for _ in 0..10 {
             robot.step(&[2.0]).unwrap();
         }
         let (_, speed) = robot.joint_state(0);
-        let expected = 2.0 * 0.1 / inertia;
+        let expected = 2.0 * 0.1 / (0.03 + mass * 0.1 * 0.1);
         assert!((speed - expected).abs() < 2e-3 * expected, "speed {speed}, expected {expected}");
     }
 

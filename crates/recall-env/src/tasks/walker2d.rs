@@ -7,14 +7,18 @@
 //! is above 0.8 m and its pitch within ±1 rad. Observation 22 = 8 + 6 × 2 + 2 (right and
 //! left foot contact); see [`super::locomotion`].
 
+use super::hopper::{LEG_INERTIA, THIGH_INERTIA, TORSO_INERTIA};
 use super::locomotion::{CONTROL_DT, Posture, SUB_STEPS, Walker, WalkerBody, WalkerDescription};
-use super::physics::{JointKind, Robot, capsule};
+use super::physics::{Inertia, JointKind, Robot, capsule};
 
 /// Solver iterations per physics step: one, as PyBullet's own sub-steps (limits tested).
 pub const SOLVER_ITERATIONS: usize = 1;
 const THIGH_LIMITS: [f32; 2] = [-150f32.to_radians(), 0.0];
 const FOOT_LIMITS: [f32; 2] = [-45f32.to_radians(), 45f32.to_radians()];
 const AXIS: [f32; 3] = [0.0, -1.0, 0.0];
+/// PyBullet's moments of inertia (kg·m², `getDynamicsInfo`) of a foot about its centroid;
+/// the torso, thighs and legs are the Hopper's.
+const FOOT_INERTIA: Inertia = Inertia::at_centroid([0.021112, 0.052779, 0.052779]);
 
 pub const DESCRIPTION: WalkerDescription = WalkerDescription {
     name: "Walker2D",
@@ -29,14 +33,15 @@ pub const DESCRIPTION: WalkerDescription = WalkerDescription {
 pub fn build() -> WalkerBody {
     let mut robot = Robot::new(CONTROL_DT, SUB_STEPS, SOLVER_ITERATIONS);
     robot.add_ground();
-    let torso = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0, 0.0, 1.45], [0.0, 0.0, 1.05], 0.05)]);
+    let torso = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0, 0.0, 1.45], [0.0, 0.0, 1.05], 0.05)], TORSO_INERTIA);
     robot.add_planar_root(torso.body);
     let mut parts = vec![torso.body];
     let mut feet = Vec::with_capacity(2);
     for _ in ["right", "left"] {
-        let thigh = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0, 0.0, 1.05], [0.0, 0.0, 0.6], 0.05)]);
-        let leg = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0, 0.0, 0.6], [0.0, 0.0, 0.1], 0.04)]);
-        let foot = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0, 0.0, 0.1], [0.2, 0.0, 0.1], 0.06)]);
+        let thigh =
+            robot.add_body([0.0; 3], 1000.0, &[capsule([0.0, 0.0, 1.05], [0.0, 0.0, 0.6], 0.05)], THIGH_INERTIA);
+        let leg = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0, 0.0, 0.6], [0.0, 0.0, 0.1], 0.04)], LEG_INERTIA);
+        let foot = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0, 0.0, 0.1], [0.2, 0.0, 0.1], 0.06)], FOOT_INERTIA);
         robot.add_joint(JointKind::Hinge, torso.body, thigh.body, [0.0, 0.0, 1.05], AXIS, Some(THIGH_LIMITS));
         robot.add_joint(JointKind::Hinge, thigh.body, leg.body, [0.0, 0.0, 0.6], AXIS, Some(THIGH_LIMITS));
         robot.add_joint(JointKind::Hinge, leg.body, foot.body, [0.0, 0.0, 0.1], AXIS, Some(FOOT_LIMITS));
@@ -82,7 +87,8 @@ mod tests {
 
     #[test]
     fn joint_limits_hold_under_full_torque() {
-        // PyBullet's walker reaches 1.10 in scaled position under this policy; ours 1.07.
+        // PyBullet's walker reaches 1.10 in scaled position under this policy; ours 1.06
+        // (`benches/physics_reference.rs` prints both).
         checks::limits_hold(&DESCRIPTION, 0.1, |t| vec![if (t / 20) % 2 == 0 { 1.0 } else { -1.0 }; 6]);
     }
 
@@ -94,8 +100,8 @@ mod tests {
     #[test]
     fn random_actions_earn_a_return_in_the_documented_range() {
         // Random torques topple the walker within about fifteen steps: PyBullet's does in
-        // 14.0 on average, for a return of 16.7 (10 episodes, pybullet 3.2.7). Documented
-        // ranges for the mean of 10 episodes: return [−20, 60], length [7, 28] steps.
+        // 14.0 on average, for a return of 16.7 (10 episodes, pybullet 3.2.7); ours in 14.7,
+        // for 4.2 (`benches/physics_reference.rs`). Documented ranges for the mean of 10 episodes: return [−20, 60], length [7, 28] steps.
         let (ret, length) = checks::random_return(&DESCRIPTION, 10);
         assert!((-20.0..60.0).contains(&ret), "average random return {ret} over episodes of {length} steps");
         assert!((7.0..28.0).contains(&length), "random episodes last {length} steps on average");
