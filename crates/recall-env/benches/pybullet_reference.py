@@ -11,7 +11,10 @@ It prints, per task:
 - the mean return and length of 10 episodes of uniform random actions (seeds 0-9);
 - the largest scaled joint position under full bang-bang torque, 300 steps from seed 3;
 - how long zero action keeps each walker up (seeds 0-4), and HalfCheetah's return with
-  zero action (seeds 0-2).
+  zero action (seeds 0-2);
+- every link's mass, principal moments of inertia and centre of mass in world
+  coordinates just after a reset (`getDynamicsInfo`, `getLinkState`): the tasks' inertias
+  copy the moments.
 """
 import gym.envs.registration as registration
 import numpy as np
@@ -82,6 +85,23 @@ def total_mass(env):
     )
 
 
+def print_inertias(name, env):
+    client = env._p
+    for body in range(client.getNumBodies()):
+        for link in range(-1, client.getNumJoints(body)):
+            mass, _, moments = client.getDynamicsInfo(body, link)[:3]
+            if mass == 0:
+                continue
+            if link == -1:
+                link_name, centre = client.getBodyInfo(body)[0].decode(), client.getBasePositionAndOrientation(body)[0]
+            else:
+                link_name, centre = client.getJointInfo(body, link)[12].decode(), client.getLinkState(body, link)[0]
+            print(
+                f"  {name} {link_name}: mass {mass:.4f} kg, moments {', '.join(f'{m:.5g}' for m in moments)} kg m^2, "
+                f"centre of mass at {', '.join(f'{c:.3f}' for c in centre)}"
+            )
+
+
 def random_episodes(env, episodes=10):
     rng = np.random.default_rng(7)
     returns, lengths = [], []
@@ -134,6 +154,9 @@ def main():
         ("InvertedDoublePendulum", pendulums.InvertedDoublePendulumBulletEnv, [0.1, -0.1], 15),
     ]:
         print(f"{name}: largest energy change over {steps} steps {energy_drift(env_class, angles, steps):.4f} J")
+        env = env_class()
+        env.reset()
+        print_inertias(name, env)
     for name, (env_class, period) in WALKERS.items():
         env = env_class()
         env.reset()
@@ -143,6 +166,8 @@ def main():
             f"bang-bang largest scaled joint position {bang_bang_overshoot(env, period):.3f}; "
             f"zero-action lengths {[limp_length(env, seed) for seed in range(5)]}"
         )
+        env.reset()
+        print_inertias(name, env)
     env = locomotion.HalfCheetahBulletEnv()
     print("HalfCheetah: zero-action returns", [round(limp_return(env, seed), 1) for seed in range(3)])
 
