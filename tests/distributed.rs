@@ -2,7 +2,8 @@
 //! an env server, actors, a replay server, a learner and an evaluator train Pendulum,
 //! while `recall watch` and a Python client that no Recall code helps read the metrics.
 //! Mid-run one actor is killed with SIGKILL, garbage is published on two topics, and the
-//! env server is killed while a second one takes over.
+//! env server is killed while a second one takes over. Another run kills its learner late
+//! and resumes it from its checkpoint.
 
 use std::fs::File;
 use std::io::{BufRead, BufReader};
@@ -10,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use recall_proto::{Keys, PROTOCOL_VERSION};
+use recall_proto::{Keys, Metric, MetricBody, PROTOCOL_VERSION};
 use serde_json::Value;
 use zenoh::Wait;
 
@@ -301,6 +302,28 @@ fn separate_processes_train_and_survive_a_killed_actor_and_garbage() {
     assert!(seen["last_test_return"].is_number(), "{seen}");
 }
 
+/// Sends `signal` (`STOP`, `CONT`) to a child process.
+fn signal(process: &Process, signal: &str) {
+    let status = Command::new("kill").arg(format!("-{signal}")).arg(process.child.id().to_string()).status();
+    assert!(status.is_ok_and(|s| s.success()), "kill -{signal} {} failed", process.name);
+}
+
+/// The number after `key=` in the first line of `process`'s log that contains `line`.
+fn logged_number(process: &Process, line: &str, key: &str) -> Option<u64> {
+    let log = std::fs::read_to_string(&process.stderr).unwrap_or_default();
+    let line = log.lines().find(|l| l.contains(line))?;
+    let rest = line.split(&format!("{key}=")).nth(1)?;
+    rest.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok()
+}
+
+/// The learner is killed once 80% of the budget is stored, a whole epoch after its last
+/// checkpoint, and restarted with `--resume`. The batches it drew after that checkpoint
+/// (about 600) are far more than the 50 the rate limiter lets a learner run ahead, so the
+/// resumed learner must be owed them again: it finishes every update the budget owes and
+/// the last epoch is tested. (When the replay server counted the batches it had handed
+/// out, the resumed learner ended about 600 updates short and the run waited forever.)
+/// The actor is paused from the kill until the resumed learner is up, so the last epoch
+/// cannot end before the new learner's recorder listens for it.
 #[test]
 fn a_restarted_learner_resumes_from_its_checkpoint() {
     let dir = tempfile::tempdir().unwrap();
@@ -316,10 +339,15 @@ fn a_restarted_learner_resumes_from_its_checkpoint() {
         "train.start_steps=500",
         "train.update_after=500",
         "train.steps_per_epoch=6000",
+        // Checkpoints at the end of epoch 3 (18 000 steps) only, before the finish.
+        "train.checkpoint_every=3",
         "train.test_episodes=1",
         "replay.samples_per_insert=0.1",
-        "replay.rate_tolerance=100",
+        "replay.rate_tolerance=50",
+        // The paused actor's pending step must not time out.
+        "node.env_timeout_ms=20000",
     ];
+    let owed = (30000 - 500) / 10;
     let role = |name: &str, extra: &[&str]| role_args(name, run, &endpoint, &sets, extra);
     let runs = dir.join("runs");
     let runs_arg = runs.display().to_string();
@@ -328,45 +356,71 @@ fn a_restarted_learner_resumes_from_its_checkpoint() {
     let watch_args: Vec<String> =
         ["watch", "--run", run, "--json", "--mode", "client", "--connect", &endpoint].map(String::from).into();
     let watch = Process::recall(dir, "watch", &watch_args);
+    // The epoch markers, as soon as the replay server publishes them.
+    let session = zenoh::open(zenoh::Config::from_json5(&format!(
+        "{{ mode: 'client', connect: {{ endpoints: ['{endpoint}'] }}, scouting: {{ multicast: {{ enabled: false }} }} }}"
+    )).unwrap())
+    .wait()
+    .unwrap();
+    let (ended, epochs) = std::sync::mpsc::channel();
+    let _markers = session
+        .declare_subscriber(Keys::new(run).unwrap().metrics("replay", "*"))
+        .callback(move |sample| {
+            if let Ok(Metric { body: MetricBody::Epoch { epoch, .. }, .. }) =
+                Metric::from_json(&sample.payload().to_bytes())
+            {
+                let _ = ended.send(epoch);
+            }
+        })
+        .wait()
+        .unwrap();
     let mut env = Process::recall(dir, "env", &role("env serve", &[]));
     let mut replay = Process::recall(dir, "replay", &role("replay", &[]));
     let mut evaluator = Process::recall(dir, "evaluator", &role("evaluator", &[]));
     let mut actor = Process::recall(dir, "actor0", &role("actor", &[]));
     let mut learner = Process::recall(dir, "learner", &role("learner", &["--runs-dir", &runs_arg]));
     let mut everyone: Vec<Logs> = [&env, &replay, &evaluator, &actor, &learner, &watch].map(Process::logs).into();
-    let checkpoint = runs.join(run).join("checkpoints").join("latest.safetensors");
-    wait_for("the learner checkpoints at the end of an epoch", Duration::from_secs(120), &everyone, || {
-        checkpoint.exists() && dir.join("runs").join(run).join("progress.txt").exists()
-    });
+
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while epochs.recv_timeout(deadline.saturating_duration_since(Instant::now())) != Ok(4) {
+        assert!(
+            Instant::now() < deadline,
+            "epoch 4 did not end:\n{}",
+            everyone.iter().map(Logs::tail).collect::<String>()
+        );
+    }
+    signal(&actor, "STOP");
     learner.child.kill().unwrap();
     learner.child.wait().unwrap();
+    let drawn_before = field(newest(&metrics(&watch), "learner", "learner0"), "updates");
     let killed_at = metrics(&watch).len();
     let mut learner = Process::recall(dir, "learner2", &role("learner", &["--runs-dir", &runs_arg, "--resume"]));
     everyone.push(learner.logs());
-    let mut resumed_updates = 0;
-    wait_for("the restarted learner loads the checkpoint", Duration::from_secs(60), &everyone, || {
-        let log = std::fs::read_to_string(&learner.stderr).unwrap_or_default();
-        let line = log.lines().find(|l| l.contains("resumed from a checkpoint"));
-        resumed_updates = line
-            .and_then(|l| l.split("updates=").nth(1))
-            .and_then(|rest| rest.split(|c: char| !c.is_ascii_digit()).next())
-            .and_then(|n| n.parse::<u64>().ok())
-            .unwrap_or(0);
-        resumed_updates > 0
+    let mut resumed = 0;
+    wait_for("the restarted learner loads the checkpoint and reports", Duration::from_secs(60), &everyone, || {
+        resumed = logged_number(&learner, "resumed from a checkpoint", "batches").unwrap_or(0);
+        resumed > 0 && metrics(&watch)[killed_at..].iter().any(|m| m["kind"] == "learner")
     });
-    assert!(resumed_updates >= 500, "epoch 1 owes 550 updates; the checkpoint holds {resumed_updates}");
-    wait_for("the restarted learner updates on from there", Duration::from_secs(60), &everyone, || {
-        let after: Vec<Value> = metrics(&watch)[killed_at..].to_vec();
-        after.iter().find(|m| m["kind"] == "learner").is_some_and(|m| m["updates"].as_u64() >= Some(resumed_updates))
-    });
-    learner.finishes(Duration::from_secs(400));
+    assert!(epochs.try_iter().all(|epoch| epoch < 5), "the last epoch ended before the learner was back");
+    signal(&actor, "CONT");
+    assert!(
+        drawn_before > resumed + 50,
+        "the killed learner had drawn {drawn_before} batches, its checkpoint holds {resumed}: \
+         more than the rate tolerance must be lost for this test to mean anything"
+    );
+    learner.finishes(Duration::from_secs(60));
     for process in [&mut env, &mut replay, &mut evaluator, &mut actor] {
         process.finishes(Duration::from_secs(30));
     }
+    let all = metrics(&watch);
+    let last_test = all.iter().rev().find(|m| m["kind"] == "test").expect("the last epoch was tested");
+    assert_eq!((last_test["epoch"].as_u64(), last_test["last"].as_bool()), (Some(5), Some(true)));
+    assert!(field(Some(last_test), "updates") >= owed, "the last test had {last_test}; the budget owes {owed}");
     let progress = std::fs::read_to_string(runs.join(run).join("progress.txt")).unwrap();
     let last = progress.lines().last().unwrap();
     let steps_column = progress.lines().next().unwrap().split('\t').position(|c| c == "TotalEnvInteracts").unwrap();
     assert_eq!(last.split('\t').nth(steps_column).unwrap().parse::<f64>().unwrap(), 30000.0, "{progress}");
+    session.close().wait().unwrap();
 }
 
 #[test]

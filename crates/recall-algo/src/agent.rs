@@ -4,8 +4,9 @@
 //! Checkpoint contents: the networks under their own names (`actor.…`, `critic1.…`,
 //! `critic2.…`, SAC's `sac.log_alpha`), the targets under `target.`, the Adam moments under
 //! `optim.actor.`, `optim.critic.` (`optim.alpha.`), and the metadata `format`, `algo`,
-//! `updates`, `skipped_non_finite`, `update_rng` (the state of the generator of update-time
-//! noise), so a loaded agent acts and updates exactly as the saved one would have.
+//! `updates`, `batches`, `skipped_non_finite`, `update_rng` (the state of the generator of
+//! update-time noise), so a loaded agent acts and updates exactly as the saved one would have.
+//! A checkpoint written before `batches` was saved loads with `batches` = `updates`.
 
 use std::path::Path;
 use std::time::Instant;
@@ -35,6 +36,9 @@ pub struct Agent {
     update_rng: ChaCha8Rng,
     /// Updates skipped because a loss, gradient or new parameter was not finite.
     skipped: u64,
+    /// Batches given to [`Agent::update`], skipped updates included (a skipped critic step
+    /// does not count as an update): the count a distributed learner resumes from.
+    batches: u64,
     /// Where update time went, for the learner benchmark.
     phases: PhaseTimes,
     algo: Algorithm,
@@ -68,6 +72,7 @@ impl Agent {
             policy: Policy::new(spec, net, config.algo.act_noise, bounds.clone()),
             update_rng: seeded(config.seed, Stream::UpdateNoise),
             skipped: 0,
+            batches: 0,
             phases: PhaseTimes::default(),
             algo: config.algo.name,
         })
@@ -91,6 +96,7 @@ impl Agent {
         let other = (self.phases.backward - backward) + (self.phases.optimiser - optimiser);
         self.phases.forward += clock.elapsed().saturating_sub(other);
         self.skipped += u64::from(report.skipped_non_finite);
+        self.batches += 1;
         Ok(report)
     }
 
@@ -100,6 +106,11 @@ impl Agent {
             Learner::Td3(td3) => td3.updates(),
             Learner::Sac(sac) => sac.updates(),
         }
+    }
+
+    /// Batches updated on so far, skipped updates included.
+    pub fn batches(&self) -> u64 {
+        self.batches
     }
 
     /// Time spent in forward passes, backward passes and optimiser steps so far.
@@ -120,6 +131,7 @@ impl Agent {
         }
         checkpoint.put_meta("format", CHECKPOINT_FORMAT);
         checkpoint.put_meta("algo", algo_name(self.algo));
+        checkpoint.put_meta("batches", self.batches);
         checkpoint.put_meta("skipped_non_finite", self.skipped);
         checkpoint.put_meta("update_rng", encode_rng(&self.update_rng));
         Ok(checkpoint.save(path)?)
@@ -143,6 +155,11 @@ impl Agent {
             Learner::Td3(td3) => td3.restore(&checkpoint)?,
             Learner::Sac(sac) => sac.restore(&checkpoint)?,
         }
+        // Older checkpoints have no `batches`; their learners resumed from the update count.
+        self.batches = match checkpoint.meta("batches") {
+            Ok(_) => checkpoint.meta_parsed("batches")?,
+            Err(_) => self.updates(),
+        };
         self.skipped = checkpoint.meta_parsed("skipped_non_finite")?;
         self.update_rng = decode_rng(checkpoint.meta("update_rng")?)
             .ok_or_else(|| AlgoError::Checkpoint(format!("{}: unreadable update_rng", path.display())))?;

@@ -217,9 +217,9 @@ fn a_nan_reward_skips_the_update_and_leaves_every_network_alone() {
         poisoned.next_obs[4] = f32::NAN;
         assert!(agent.update(&poisoned).unwrap().skipped_non_finite, "{algo:?}: a NaN observation");
         assert_eq!(values(&agent.all_params()), before, "{algo:?}: nothing changed");
-        assert_eq!((agent.updates(), agent.skipped_non_finite()), (1, 2));
+        assert_eq!((agent.updates(), agent.skipped_non_finite(), agent.batches()), (1, 2, 3));
         let report = agent.update(&batch(32, 3)).unwrap();
-        assert!(!report.skipped_non_finite && agent.updates() == 2);
+        assert!(!report.skipped_non_finite && agent.updates() == 2 && agent.batches() == 4);
         assert!(agent.all_params().iter().all(|p| p.all_finite().unwrap()));
     }
 }
@@ -275,6 +275,9 @@ fn a_checkpoint_resumes_acting_and_updating_exactly() {
         for k in 0..3 {
             saved.update(&batch(50 + k, 3)).unwrap();
         }
+        let mut poisoned = batch(53, 3);
+        poisoned.rew[0] = f32::NAN;
+        assert!(saved.update(&poisoned).unwrap().skipped_non_finite);
         let dir = std::env::temp_dir().join(format!("recall-algo-{}-{algo:?}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("agent.safetensors");
@@ -284,7 +287,8 @@ fn a_checkpoint_resumes_acting_and_updating_exactly() {
         let mut loaded = agent(&other);
         loaded.load_checkpoint(&path).unwrap();
         std::fs::remove_dir_all(&dir).unwrap();
-        assert_eq!(loaded.updates(), saved.updates());
+        assert_eq!((loaded.updates(), loaded.batches()), (saved.updates(), saved.batches()));
+        assert_eq!(saved.batches(), saved.updates() + 1, "the skipped update is a batch, not an update");
         assert_eq!(act_both(&loaded, None, 60), act_both(&saved, None, 60), "{algo:?}");
         for k in 0..3 {
             let b = batch(70 + k, 3);
@@ -292,6 +296,38 @@ fn a_checkpoint_resumes_acting_and_updating_exactly() {
         }
         assert_eq!(values(&loaded.all_params()), values(&saved.all_params()), "{algo:?}");
     }
+}
+
+/// A checkpoint written before `batches` was saved: the metadata entry blanked out with
+/// spaces, which the safetensors header allows.
+fn without_batches(bytes: &mut [u8], batches: u64) {
+    let header_len = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let header = std::str::from_utf8(&bytes[8..8 + header_len]).unwrap().to_string();
+    let entry = format!("\"batches\":\"{batches}\"");
+    let at = header.find(&entry).expect("the checkpoint saves `batches`");
+    let followed = header[at + entry.len()..].starts_with(',');
+    let (start, end) = if followed { (at, at + entry.len() + 1) } else { (at - 1, at + entry.len()) };
+    bytes[8 + start..8 + end].fill(b' ');
+}
+
+#[test]
+fn an_older_checkpoint_without_a_batch_count_resumes_from_its_updates() {
+    let c = config(Algorithm::LstmTd3, 3);
+    let mut saved = agent(&c);
+    for k in 0..2 {
+        saved.update(&batch(55 + k, 3)).unwrap();
+    }
+    let dir = std::env::temp_dir().join(format!("recall-algo-old-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("agent.safetensors");
+    saved.save_checkpoint(&path).unwrap();
+    let mut bytes = std::fs::read(&path).unwrap();
+    without_batches(&mut bytes, 2);
+    std::fs::write(&path, bytes).unwrap();
+    let mut loaded = agent(&c);
+    loaded.load_checkpoint(&path).unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert_eq!((loaded.updates(), loaded.batches()), (2, 2));
 }
 
 #[test]

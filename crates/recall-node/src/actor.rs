@@ -251,6 +251,9 @@ impl<'a> Worker<'a> {
     }
 
     /// Waits until the held parameters include `updates` updates; false if the run stopped.
+    /// A snapshot's `updates` is the learner's count of batches, the count the replay
+    /// server's rate limit goes by too (`SampleRequest::drawn`): a learner resumed from a
+    /// checkpoint is let draw again what its predecessor drew since, up to what this waits for.
     fn wait_for_updates(&mut self, updates: u64, spec: &TaskSpec) -> bool {
         let mut asked = Instant::now() - Duration::from_secs(10);
         while self.held.as_ref().is_none_or(|h| h.updates < updates) {

@@ -13,7 +13,7 @@ use tracing::{error, info};
 use zenoh::Wait;
 
 use crate::connection::{Connection, Mode};
-use crate::recorder::FirstEpoch;
+use crate::recorder::{FirstEpoch, LearnerDone};
 use crate::wire::{Role, RunContext, StopSignal, zenoh_error};
 use crate::{actor, env_server, evaluator, learner, recorder, replay};
 
@@ -34,19 +34,24 @@ pub fn train(
     let context = RunContext::new(session, &embedded.run, config, stop)?;
     let checkpoint = run_dir.as_ref().map(RunDir::checkpoint_path);
     let actors = context.config.node.actors as u64;
+    let done = LearnerDone::default();
     let result = std::thread::scope(|scope| {
-        let c = &context;
+        let (c, learner_done) = (&context, &done);
         let mut roles = vec![
             spawn(scope, c, "env".into(), move || env_server::run(c, "env0", actors as usize)),
             spawn(scope, c, "replay".into(), move || replay::run(c, "replay0")),
-            spawn(scope, c, "learner".into(), move || learner::run(c, "learner0", checkpoint, false)),
+            spawn(scope, c, "learner".into(), move || {
+                let result = learner::run(c, "learner0", checkpoint, false);
+                learner_done.set();
+                result
+            }),
             spawn(scope, c, "evaluator".into(), move || evaluator::run(c, "evaluator0")),
         ];
         wait_until_alive(c, &[Role::Env, Role::Replay, Role::Learner, Role::Evaluator]);
         for index in 0..actors {
             roles.push(spawn(scope, c, format!("actor{index}"), move || actor::run(c, index)));
         }
-        let records = recorder::record(c, run_dir.as_mut(), FirstEpoch::One, observer);
+        let records = recorder::record(c, run_dir.as_mut(), FirstEpoch::One, observer, &done);
         let _ = c.broadcast_stop("the run is over");
         c.stop.stop();
         let failures: Vec<anyhow::Error> =

@@ -4,11 +4,14 @@
 //!
 //! Under the sync schedule "the parameters the epoch ended with" are exactly the
 //! trainer's: the first version holding the updates the sequential loop had done.
+//!
+//! While no snapshot is good enough for the epoch at the head of the queue, it says so
+//! every [`WAITING_LOG_EVERY`], with the updates it needs and those of the newest snapshot.
 
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::Arc;
 use std::sync::mpsc::channel;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use recall_algo::Policy;
 use recall_env::build;
@@ -23,6 +26,9 @@ use crate::wire::{MetricsOut, Rejections, Role, RunContext, zenoh_error};
 
 /// Snapshots kept for epochs still to be tested.
 const KEPT_VERSIONS: usize = 64;
+
+/// How often a wait for good enough parameters is logged.
+pub const WAITING_LOG_EVERY: Duration = Duration::from_secs(10);
 
 /// An epoch to test: which parameters are good enough for it.
 struct Due {
@@ -70,6 +76,7 @@ pub fn run(context: &RunContext, id: &str) -> anyhow::Result<()> {
         versions.insert(latest.version, latest);
     }
     info!(id, "evaluator up");
+    let mut quiet_until = Instant::now() + WAITING_LOG_EVERY;
     while !context.stop.is_stopped() {
         for snapshot in params.drain() {
             versions.insert(snapshot.version, snapshot);
@@ -79,6 +86,7 @@ pub fn run(context: &RunContext, id: &str) -> anyhow::Result<()> {
         }
         queue.extend(inbox.try_iter());
         let Some(due) = queue.front() else {
+            quiet_until = Instant::now() + WAITING_LOG_EVERY;
             if let Some(snapshot) = params.next(Duration::from_millis(50)) {
                 versions.insert(snapshot.version, snapshot);
             }
@@ -87,6 +95,10 @@ pub fn run(context: &RunContext, id: &str) -> anyhow::Result<()> {
         let Some(snapshot) =
             versions.range(due.params_version..).map(|(_, s)| s).find(|s| s.updates >= due.min_updates)
         else {
+            if Instant::now() >= quiet_until {
+                quiet_until = Instant::now() + WAITING_LOG_EVERY;
+                log_waiting(due, versions.last_key_value().map(|(_, s)| s));
+            }
             if let Some(snapshot) = params.next(Duration::from_millis(50)) {
                 versions.insert(snapshot.version, snapshot);
             }
@@ -111,6 +123,7 @@ pub fn run(context: &RunContext, id: &str) -> anyhow::Result<()> {
             distances.push(test.distance);
         }
         let due = queue.pop_front().expect("looked at above");
+        quiet_until = Instant::now() + WAITING_LOG_EVERY;
         info!(epoch = due.epoch, version, mean = returns.iter().sum::<f64>() / returns.len().max(1) as f64, "tested");
         metrics.publish(MetricBody::Test {
             epoch: due.epoch,
@@ -127,4 +140,17 @@ pub fn run(context: &RunContext, id: &str) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// Why the epoch at the head of the queue is not tested yet.
+fn log_waiting(due: &Due, newest: Option<&ParamSnapshot>) {
+    let (epoch, needed, from) = (due.epoch, due.min_updates, due.params_version);
+    match newest {
+        Some(newest) => info!(
+            "epoch {epoch}: waiting for parameters with at least {needed} updates (version {from} or newer); \
+             the newest has {} updates (version {})",
+            newest.updates, newest.version,
+        ),
+        None => info!("epoch {epoch}: waiting for the learner's first parameters"),
+    }
 }

@@ -3,6 +3,11 @@
 //! parameter snapshots (every block under the sync schedule, every `node.params_every`
 //! updates under async), answers late joiners on `params/latest`, checkpoints, and
 //! publishes its metrics. It stops when the replay server says the budget is done.
+//!
+//! The learner's count of batches is the run's: every sample request carries the batches
+//! it has received (`drawn`, restored from the checkpoint on `--resume`), and the replay
+//! server's rate limit and end of run go by that count. Batches drawn by a learner that was
+//! killed after its last checkpoint are therefore owed again to the one that resumes.
 
 use std::path::PathBuf;
 use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, sync_channel};
@@ -34,7 +39,7 @@ pub fn run(context: &RunContext, id: &str, checkpoint: Option<PathBuf>, resume: 
     let mut agent = Agent::new(config, spec.obs_dim, spec.act_dim, &spec.action_bounds)?;
     if let Some(path) = checkpoint.as_ref().filter(|p| resume && p.exists()) {
         agent.load_checkpoint(path).with_context(|| format!("resuming from {}", path.display()))?;
-        info!(updates = agent.updates(), path = %path.display(), "resumed from a checkpoint");
+        info!(updates = agent.updates(), batches = agent.batches(), path = %path.display(), "resumed from a checkpoint");
     }
     let latest = Arc::new(Mutex::new(Vec::new()));
     let answers = latest.clone();
@@ -52,15 +57,16 @@ pub fn run(context: &RunContext, id: &str, checkpoint: Option<PathBuf>, resume: 
     let rejections = Arc::new(Rejections::default());
     let (batches, inbox) = sync_channel(config.node.prefetch);
     let fetcher = {
-        let (context, rejections) = (context.clone(), rejections.clone());
-        std::thread::Builder::new().name("prefetch".into()).spawn(move || prefetch(&context, &rejections, &batches))?
+        let (context, rejections, drawn) = (context.clone(), rejections.clone(), agent.batches());
+        std::thread::Builder::new()
+            .name("prefetch".into())
+            .spawn(move || prefetch(&context, &rejections, &batches, drawn))?
     };
     let mut learner = Learner {
         context,
         metrics: MetricsOut::new(context, Role::Learner, id),
         limiter: RateLimiter::new(config),
         version: first_version(),
-        batches: agent.updates(),
         agent,
         latest,
         checkpoint,
@@ -90,10 +96,10 @@ struct Learner<'a> {
     context: &'a RunContext,
     metrics: MetricsOut,
     limiter: RateLimiter,
+    /// Its `batches()`, skipped updates included, is the count the snapshots and metrics
+    /// carry and the replay server's rate limit goes by.
     agent: Agent,
     version: u64,
-    /// Batches consumed, skipped updates included: what the rate limiter counts.
-    batches: u64,
     /// The newest snapshot, encoded, for `params/latest`.
     latest: Arc<Mutex<Vec<u8>>>,
     checkpoint: Option<PathBuf>,
@@ -114,33 +120,31 @@ impl Learner<'_> {
         let l = config.algo.history_length_used();
         let spec = build(&config.task).spec().clone();
         let mut batch = Batch::new(config.algo.batch_size, l, spec.obs_dim, spec.act_dim);
-        let (mut waited, mut window) = (Duration::ZERO, Instant::now());
-        let started = Instant::now();
-        let started_batches = self.batches;
+        let mut pace = Pace::new(self.agent.batches());
         loop {
             let wait_start = Instant::now();
             let fetched = inbox.recv_timeout(Duration::from_millis(200));
-            waited += wait_start.elapsed();
+            pace.waited += wait_start.elapsed();
             match fetched {
                 Ok(Fetched::Batch(message)) => {
                     let epoch = self.limiter.epoch_of(message.inserted);
-                    fill_batch(&mut batch, *message)?;
-                    let report = self.agent.update(&batch)?;
                     if epoch != self.pending_epoch {
                         self.flush_reports();
                         self.checkpoint_at_epoch_end(self.pending_epoch)?;
                         self.pending_epoch = epoch;
                     }
+                    fill_batch(&mut batch, *message)?;
+                    let report = self.agent.update(&batch)?;
                     self.pending.push(update_metrics(&report));
-                    self.batches += 1;
-                    if self.batches.is_multiple_of(publish_every) {
+                    if self.agent.batches().is_multiple_of(publish_every) {
                         self.publish_params()?;
                     }
                 }
                 Ok(Fetched::Finished { inserted }) => {
                     self.publish_params()?;
                     self.save_checkpoint()?;
-                    info!(updates = self.batches, inserted, "learner finished");
+                    self.report(&mut pace);
+                    info!(updates = self.agent.batches(), inserted, "learner finished");
                     return Ok(());
                 }
                 Err(RecvTimeoutError::Timeout) => {}
@@ -150,19 +154,24 @@ impl Learner<'_> {
                 self.save_checkpoint()?;
                 return Ok(());
             }
-            if window.elapsed() >= Duration::from_secs(1) {
-                let seconds = window.elapsed().as_secs_f64();
-                self.metrics.publish(MetricBody::Learner {
-                    updates: self.batches,
-                    updates_per_sec: (self.batches - started_batches) as f64 / started.elapsed().as_secs_f64(),
-                    wait_share: waited.as_secs_f64() / seconds,
-                    params_version: self.version,
-                    skipped_non_finite: self.agent.skipped_non_finite(),
-                    rejected: self.rejections.count(),
-                });
-                (waited, window) = (Duration::ZERO, Instant::now());
+            if pace.window.elapsed() >= Duration::from_secs(1) {
+                self.report(&mut pace);
             }
         }
+    }
+
+    /// Publishes the `learner` metric and starts the next window.
+    fn report(&self, pace: &mut Pace) {
+        let batches = self.agent.batches();
+        self.metrics.publish(MetricBody::Learner {
+            updates: batches,
+            updates_per_sec: (batches - pace.started_batches) as f64 / pace.started.elapsed().as_secs_f64().max(1e-9),
+            wait_share: (pace.waited.as_secs_f64() / pace.window.elapsed().as_secs_f64().max(1e-9)).min(1.0),
+            params_version: self.version,
+            skipped_non_finite: self.agent.skipped_non_finite(),
+            rejected: self.rejections.count(),
+        });
+        (pace.waited, pace.window) = (Duration::ZERO, Instant::now());
     }
 
     /// Update reports go out before the parameters they led to, so whoever records the run
@@ -172,12 +181,12 @@ impl Learner<'_> {
             return;
         }
         let reports = std::mem::take(&mut self.pending);
-        self.metrics.publish(MetricBody::Updates { epoch: self.pending_epoch, updates: self.batches, reports });
+        self.metrics.publish(MetricBody::Updates { epoch: self.pending_epoch, updates: self.agent.batches(), reports });
     }
 
     fn publish_params(&mut self) -> anyhow::Result<()> {
         self.flush_reports();
-        let updates = self.batches;
+        let updates = self.agent.batches();
         if self.published_updates == Some(updates) {
             return Ok(());
         }
@@ -205,6 +214,20 @@ impl Learner<'_> {
     }
 }
 
+/// The learner's speed since it started, and its waiting since the last report.
+struct Pace {
+    started: Instant,
+    started_batches: u64,
+    window: Instant,
+    waited: Duration,
+}
+
+impl Pace {
+    fn new(batches: u64) -> Self {
+        Self { started: Instant::now(), started_batches: batches, window: Instant::now(), waited: Duration::ZERO }
+    }
+}
+
 /// Versions rise by one per snapshot from the learner's start time in seconds times 2^32,
 /// so a restarted learner's snapshots are newer than any its predecessor published.
 fn first_version() -> u64 {
@@ -212,19 +235,20 @@ fn first_version() -> u64 {
     seconds << 32
 }
 
-/// Keeps up to `node.prefetch` batches waiting; asks again after a "not yet".
-fn prefetch(context: &RunContext, rejections: &Rejections, batches: &SyncSender<Fetched>) {
+/// Keeps up to `node.prefetch` batches waiting; asks again after a "not yet". `drawn`
+/// counts the batches received in the run, starting from those the restored agent had
+/// updated on: a batch the replay server sent but that never arrived (a reply after the
+/// timeout) is not counted, so the replay server owes it again.
+fn prefetch(context: &RunContext, rejections: &Rejections, batches: &SyncSender<Fetched>, mut drawn: u64) {
     let config = &context.config;
-    let request = encode(&SampleRequest {
-        batch_size: config.algo.batch_size as u32,
-        history_length: config.algo.history_length_used() as u32,
-    });
+    let (batch_size, history_length) = (config.algo.batch_size as u32, config.algo.history_length_used() as u32);
     let mut backoff = Duration::from_millis(1);
     while !context.stop.is_stopped() {
+        let request = SampleRequest { batch_size, history_length, drawn };
         let replies = match context
             .session
             .get(context.keys.replay_sample())
-            .payload(request.clone())
+            .payload(encode(&request))
             // Replies come back at the query's priority, ahead of bulk transitions.
             .priority(Priority::InteractiveHigh)
             .timeout(Duration::from_secs(5))
@@ -247,6 +271,7 @@ fn prefetch(context: &RunContext, rejections: &Rejections, batches: &SyncSender<
             match reply {
                 SampleReply::Batch(batch) => {
                     backoff = Duration::from_millis(1);
+                    drawn += 1;
                     if batches.send(Fetched::Batch(Box::new(batch))).is_err() {
                         return;
                     }

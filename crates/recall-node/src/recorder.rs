@@ -3,9 +3,14 @@
 //! statistics are attributed to the epoch of the batches they used, training episodes
 //! to the epoch in which they ended — the single-process trainer's rows, rebuilt from
 //! the messages. Every metric also goes into the run's JSON-lines log.
+//!
+//! Once the learner has finished, the last epoch's test needs only its final parameters;
+//! if no test arrives for [`PATIENCE_AFTER_THE_LEARNER`], the recorder gives up with an error
+//! that says what it was waiting for, rather than keep the run waiting forever.
 
 use std::collections::BTreeMap;
 use std::sync::mpsc::channel;
+use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
 use recall_proto::{Metric, MetricBody};
@@ -17,8 +22,14 @@ use zenoh::Wait;
 use crate::learner::update_report;
 use crate::wire::{MetricsOut, Rejections, Role, RunContext, zenoh_error};
 
+/// How long the recorder waits for a test once the learner has finished (and since the last
+/// test, so an evaluator still working through earlier epochs is not cut short).
+pub const PATIENCE_AFTER_THE_LEARNER: Duration = Duration::from_secs(120);
+
 struct Closed {
     env_steps: u64,
+    /// The updates the epoch's test needs, for the message when it never comes.
+    min_updates: u64,
     train_returns: Vec<f64>,
     train_lengths: Vec<u32>,
     last: bool,
@@ -40,12 +51,42 @@ pub enum FirstEpoch {
     NextToEnd,
 }
 
+/// When the learner's thread returned: set by whoever runs it, read by the recorder, which
+/// then waits `patience` for a test ([`PATIENCE_AFTER_THE_LEARNER`] unless told otherwise).
+#[derive(Debug, Clone)]
+pub struct LearnerDone {
+    at: Arc<OnceLock<Instant>>,
+    patience: Duration,
+}
+
+impl Default for LearnerDone {
+    fn default() -> Self {
+        Self::with_patience(PATIENCE_AFTER_THE_LEARNER)
+    }
+}
+
+impl LearnerDone {
+    pub fn with_patience(patience: Duration) -> Self {
+        Self { at: Arc::default(), patience }
+    }
+
+    pub fn set(&self) {
+        let _ = self.at.set(Instant::now());
+    }
+
+    fn at(&self) -> Option<Instant> {
+        self.at.get().copied()
+    }
+}
+
 /// Records until the last epoch's row is written or the run is stopped; returns the rows.
+/// Fails if the learner is `done` and no test has come for its patience since.
 pub fn record(
     context: &RunContext,
     mut run_dir: Option<&mut RunDir>,
     first: FirstEpoch,
     observer: &mut dyn Observer,
+    done: &LearnerDone,
 ) -> anyhow::Result<Vec<EpochRecord>> {
     let (sender, inbox) = channel();
     let _metrics = context
@@ -67,7 +108,15 @@ pub fn record(
     let mut records = Vec::new();
     let mut next = 1u64;
     let mut waiting_for_first = first == FirstEpoch::NextToEnd;
+    let mut last_test = started;
     while !context.stop.is_stopped() {
+        if let Some(learner_done) = done.at() {
+            let waited = learner_done.max(last_test).elapsed();
+            if waited > done.patience {
+                let epoch = (!waiting_for_first).then_some(next);
+                return Err(gave_up(epoch, closed.get(&next), &progress, waited));
+            }
+        }
         let Ok(bytes) = inbox.recv_timeout(Duration::from_millis(100)) else { continue };
         let metric = match Metric::from_json(&bytes) {
             Ok(metric) => metric,
@@ -97,14 +146,15 @@ pub fn record(
                 let epoch_stats = stats.entry(epoch.max(next)).or_default();
                 reports.iter().for_each(|r| epoch_stats.update(&update_report(r)));
             }
-            MetricBody::Epoch { epoch, env_steps, train_returns, train_lengths, last, .. } => {
+            MetricBody::Epoch { epoch, env_steps, min_updates, train_returns, train_lengths, last, .. } => {
                 if std::mem::take(&mut waiting_for_first) {
                     next = epoch;
                 }
                 progress.steps = env_steps as usize;
-                closed.insert(epoch, Closed { env_steps, train_returns, train_lengths, last });
+                closed.insert(epoch, Closed { env_steps, min_updates, train_returns, train_lengths, last });
             }
             MetricBody::Test { epoch, updates, returns, lengths, distances, .. } => {
+                last_test = Instant::now();
                 progress.last_test_return = Some(returns.iter().sum::<f64>() / returns.len().max(1) as f64);
                 tested.insert(epoch, Tested { updates, returns, lengths, distances });
             }
@@ -151,4 +201,98 @@ pub fn record(
         reason: "stopped".into(),
     });
     Ok(records)
+}
+
+/// What the recorder was still waiting for when it gave up on a finished learner: the
+/// test of `epoch`, or its end (`None`: a resumed recorder that has seen no epoch end).
+fn gave_up(epoch: Option<u64>, closed: Option<&Closed>, progress: &Progress, waited: Duration) -> anyhow::Error {
+    let (updates, waited) = (progress.updates, waited.as_secs_f64());
+    let Some(epoch) = epoch else {
+        return anyhow::anyhow!(
+            "gave up waiting for an epoch to end: the learner finished with {updates} updates and nothing was \
+             tested for {waited:.0} s (a resumed learner records only the epochs that end after it starts; did \
+             the last one end while no learner ran?)"
+        );
+    };
+    match closed {
+        Some(Closed { min_updates, .. }) if updates < *min_updates => anyhow::anyhow!(
+            "gave up waiting for the test of epoch {epoch}: it needs parameters with at least {min_updates} updates, \
+             the learner finished with {updates}, and nothing was tested for {waited:.0} s"
+        ),
+        Some(Closed { min_updates, .. }) => anyhow::anyhow!(
+            "gave up waiting for the test of epoch {epoch}, which needs parameters with at least {min_updates} \
+             updates: the learner finished with {updates}, and no test came for {waited:.0} s; is an evaluator of \
+             this run up?"
+        ),
+        None => anyhow::anyhow!(
+            "gave up waiting for epoch {epoch} to end: the learner finished with {updates} updates, nothing was \
+             tested for {waited:.0} s, and the replay server had stored {} of {} steps",
+            progress.steps,
+            progress.total_steps
+        ),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use recall_config::RunConfig;
+
+    use super::*;
+    use crate::connection::{Connection, Mode};
+    use crate::wire::StopSignal;
+
+    fn context(run: &str) -> RunContext {
+        let session = Connection::embedded(Vec::new()).open(Mode::Peer).unwrap();
+        RunContext::new(session, run, RunConfig::default(), StopSignal::default()).unwrap()
+    }
+
+    #[test]
+    fn a_finished_learner_whose_last_test_never_comes_is_an_error_not_a_hang() {
+        let context = context("recorder-test");
+        let done = LearnerDone::with_patience(Duration::from_secs(1));
+        let replay = MetricsOut::new(&context, Role::Replay, "replay0");
+        let learner = MetricsOut::new(&context, Role::Learner, "learner0");
+        let publish = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(200));
+            let (train_returns, train_lengths) = (Vec::new(), Vec::new());
+            let (epoch, env_steps, min_updates) = (1, 30000, 2950);
+            replay.publish(MetricBody::Epoch {
+                epoch,
+                env_steps,
+                params_version: 1,
+                min_updates,
+                train_returns,
+                train_lengths,
+                last: true,
+            });
+            learner.publish(MetricBody::Learner {
+                updates: 2400,
+                updates_per_sec: 100.0,
+                wait_share: 0.5,
+                params_version: 1,
+                skipped_non_finite: 0,
+                rejected: 0,
+            });
+        });
+        done.set();
+        let error = record(&context, None, FirstEpoch::One, &mut (), &done).unwrap_err().to_string();
+        publish.join().unwrap();
+        assert!(
+            error.contains(
+                "test of epoch 1: it needs parameters with at least 2950 updates, the learner finished with 2400"
+            ),
+            "{error}"
+        );
+    }
+
+    #[test]
+    fn a_recorder_without_an_epoch_end_says_how_far_the_run_got() {
+        let context = context("recorder-test-2");
+        let done = LearnerDone::with_patience(Duration::from_millis(200));
+        done.set();
+        let error = record(&context, None, FirstEpoch::One, &mut (), &done).unwrap_err().to_string();
+        assert!(error.contains("gave up waiting for epoch 1 to end"), "{error}");
+        let error = record(&context, None, FirstEpoch::NextToEnd, &mut (), &done).unwrap_err().to_string();
+        assert!(error.contains("gave up waiting for an epoch to end"), "{error}");
+    }
 }

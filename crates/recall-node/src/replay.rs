@@ -3,6 +3,11 @@
 //! run's clock: it alone sees every transition, so it publishes the end of each epoch
 //! (with the training episodes that ended in it) and the end of the step budget.
 //!
+//! The rate limit and the end of the run go by the batches the learner says it has
+//! received (`SampleRequest::drawn`), not by those handed out here: the learner's count
+//! survives its restart from a checkpoint, and batches lost with a killed learner are owed
+//! again. What was handed out is only reported (`sampled`).
+//!
 //! An actor whose liveliness token disappears has its open episode marked truncated.
 
 use std::collections::HashMap;
@@ -94,6 +99,7 @@ pub struct ReplayServer {
     /// Store keys of the episodes still open, by (actor, the actor's episode counter).
     open: HashMap<(String, u64), u64>,
     next_key: u64,
+    /// Batches handed out, for the metrics only (some may have been lost with a learner).
     sampled: u64,
     cut_short: u64,
     rejections: Rejections,
@@ -228,14 +234,15 @@ impl ReplayServer {
         }
     }
 
-    /// A batch if the rate limiter allows one, else why not.
+    /// A batch if the rate limiter allows one after the `drawn` batches the learner has,
+    /// else why not.
     pub fn sample(&mut self, request: &SampleRequest) -> SampleReply {
         let inserted = self.store.inserted_total();
-        if self.limiter.finished(inserted, self.sampled) {
+        if self.limiter.finished(inserted, request.drawn) {
             return SampleReply::Finished { inserted };
         }
         let (size, l) = (request.batch_size as usize, request.history_length as usize);
-        if self.store.len() < size.max(1) || !self.limiter.may_sample(inserted, self.sampled) {
+        if self.store.len() < size.max(1) || !self.limiter.may_sample(inserted, request.drawn) {
             return SampleReply::NotYet { inserted };
         }
         let (o, a) = (self.obs_dim, self.act_dim);
@@ -290,5 +297,101 @@ pub fn batch_message(batch: &Batch, inserted: u64) -> BatchMsg {
         next_hist_obs: batch.next_hist_obs.clone(),
         next_hist_act: batch.next_hist_act.clone(),
         next_hist_len: batch.next_hist_len.clone(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use recall_config::RunConfig;
+
+    use super::*;
+    use crate::connection::{Connection, Mode};
+    use crate::wire::StopSignal;
+
+    /// A replay server of a Pendulum run of 1000 steps that owes batches after the first
+    /// 100: under async 0.1 per transition (90 in all) with a tolerance of 5, under sync
+    /// blocks of 50.
+    fn server(schedule: &str) -> ReplayServer {
+        let overrides: Vec<String> = [
+            "task=\"Pendulum\"",
+            &format!("train.schedule=\"{schedule}\""),
+            "train.total_steps=1000",
+            "train.update_after=100",
+            "train.update_every=50",
+            "train.steps_per_epoch=500",
+            "algo.batch_size=10",
+            "replay.samples_per_insert=0.1",
+            "replay.rate_tolerance=5",
+        ]
+        .map(String::from)
+        .into();
+        let config = RunConfig::from_toml("test", "", &overrides).unwrap();
+        let session = Connection::embedded(Vec::new()).open(Mode::Peer).unwrap();
+        let context = RunContext::new(session, "replay-test", config, StopSignal::default()).unwrap();
+        ReplayServer::new(&context, "replay0").unwrap()
+    }
+
+    /// Stores `n` more Pendulum transitions of one episode.
+    fn insert(server: &mut ReplayServer, episode: u64, n: usize) {
+        let mut chunk = TransitionChunk::empty("actor0", episode, 0, 3, 1);
+        chunk.obs = vec![0.5; 3 * n];
+        chunk.act = vec![0.25; n];
+        chunk.reward = vec![-1.0; n];
+        chunk.next_obs = vec![0.5; 3 * n];
+        chunk.terminated = vec![false; n];
+        chunk.truncated = vec![false; n];
+        server.insert(&encode(&chunk));
+    }
+
+    /// Asks for batches as a learner that has received `drawn` does, until the answer is
+    /// not a batch; returns the learner's count then and that answer.
+    fn draw(server: &mut ReplayServer, mut drawn: u64) -> (u64, SampleReply) {
+        loop {
+            match server.sample(&SampleRequest { batch_size: 10, history_length: 0, drawn }) {
+                SampleReply::Batch(_) => drawn += 1,
+                other => return (drawn, other),
+            }
+            assert!(drawn < 10_000, "the rate limiter never said no");
+        }
+    }
+
+    #[test]
+    fn batches_lost_with_a_killed_learner_are_owed_to_the_resumed_one() {
+        let mut server = server("async");
+        insert(&mut server, 0, 1000);
+        // The first learner draws 60 batches, checkpoints at 40 and is killed.
+        for drawn in 0..60 {
+            assert!(matches!(
+                server.sample(&SampleRequest { batch_size: 10, history_length: 0, drawn }),
+                SampleReply::Batch(_)
+            ));
+        }
+        let (drawn, reply) = draw(&mut server, 40);
+        assert_eq!(drawn, 90, "the resumed learner gets the 50 batches it owes, not the 30 the server has left");
+        assert!(matches!(reply, SampleReply::Finished { inserted: 1000 }), "{reply:?}");
+        assert_eq!(server.sampled, 110, "what was handed out, lost batches included");
+    }
+
+    #[test]
+    fn under_sync_a_resumed_learner_catches_up_to_the_block_the_actor_waits_for() {
+        let mut server = server("sync");
+        insert(&mut server, 0, 600);
+        let owed = server.limiter.due(600);
+        assert_eq!(owed, 500, "blocks of 50 at steps 100, 150, …, 550");
+        assert_eq!(draw(&mut server, 0).0, owed);
+        let (drawn, reply) = draw(&mut server, 450);
+        assert_eq!(drawn, owed, "the actor waits for parameters with {owed} updates");
+        assert!(matches!(reply, SampleReply::NotYet { inserted: 600 }), "{reply:?}");
+    }
+
+    #[test]
+    fn async_learners_may_run_the_tolerance_ahead_until_the_budget_is_stored() {
+        let mut server = server("async");
+        insert(&mut server, 0, 600);
+        let (drawn, reply) = draw(&mut server, 0);
+        assert_eq!(drawn, 50 + 5, "0.1 per transition beyond 100, plus the tolerance");
+        assert!(matches!(reply, SampleReply::NotYet { .. }), "{reply:?}");
+        insert(&mut server, 0, 400);
+        assert_eq!(draw(&mut server, drawn).0, 90, "no tolerance once the budget is stored: the run is over");
     }
 }

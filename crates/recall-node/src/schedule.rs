@@ -9,6 +9,10 @@
 //!   every draw as the trainer's does.
 //! - Async: `samples_per_insert` batches per transition beyond `update_after`, plus a
 //!   tolerance the learner may run ahead. Actors never wait.
+//!
+//! The batches counted against the schedule are those the learner has received in the run
+//! (`drawn`, which it restores from its checkpoint when it resumes), so what a killed
+//! learner drew after its last checkpoint is owed again to the one that resumes.
 
 use recall_config::{RunConfig, Schedule};
 
@@ -54,19 +58,19 @@ impl RateLimiter {
         }
     }
 
-    /// May one more batch be drawn after `sampled` of them, with `inserted` stored?
-    pub fn may_sample(&self, inserted: u64, sampled: u64) -> bool {
+    /// May one more batch be drawn after `drawn` of them, with `inserted` stored?
+    pub fn may_sample(&self, inserted: u64, drawn: u64) -> bool {
         let slack = match self.schedule {
             Schedule::Sync => 0,
             Schedule::Async if inserted > self.update_after => self.tolerance,
             Schedule::Async => 0,
         };
-        sampled < self.due(inserted) + slack
+        drawn < self.due(inserted) + slack
     }
 
     /// The budget is stored and every batch it owes has been drawn.
-    pub fn finished(&self, inserted: u64, sampled: u64) -> bool {
-        inserted >= self.total_steps && sampled >= self.due(self.total_steps)
+    pub fn finished(&self, inserted: u64, drawn: u64) -> bool {
+        inserted >= self.total_steps && drawn >= self.due(self.total_steps)
     }
 
     pub fn total_steps(&self) -> u64 {

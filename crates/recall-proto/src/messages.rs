@@ -200,6 +200,11 @@ impl TransitionChunk {
 pub struct SampleRequest {
     pub batch_size: u32,
     pub history_length: u32,
+    /// Batches the learner has received in the whole run (a resumed learner starts from its
+    /// checkpoint's count). The replay server limits the rate and ends the run by this count,
+    /// not by what it handed out, so batches lost with a killed learner, or with a reply that
+    /// came after the query's timeout, are owed again.
+    pub drawn: u64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -146,7 +146,7 @@ static SAMPLES: LazyLock<Vec<(Kind, Vec<u8>)>> = LazyLock::new(|| {
     let mut all = vec![
         (Kind::ClaimRequest, encode(&ClaimRequest { actor: "actor-3".into() })),
         (Kind::ClaimReply, encode(&claim_reply())),
-        (Kind::SampleRequest, encode(&SampleRequest { batch_size: 100, history_length: 5 })),
+        (Kind::SampleRequest, encode(&SampleRequest { batch_size: 100, history_length: 5, drawn: 2950 })),
         (Kind::ParamSnapshot, encode(&param_snapshot())),
         (Kind::Control, encode(&control())),
     ];
@@ -225,7 +225,7 @@ fn every_message_and_variant_round_trips() {
     env_commands().iter().for_each(assert_round_trip);
     env_replies().iter().for_each(assert_round_trip);
     chunks().iter().for_each(assert_round_trip);
-    assert_round_trip(&SampleRequest { batch_size: 100, history_length: 5 });
+    assert_round_trip(&SampleRequest { batch_size: 100, history_length: 5, drawn: 2950 });
     sample_replies().iter().for_each(assert_round_trip);
     assert_round_trip(&param_snapshot());
     assert_round_trip(&control());
@@ -626,7 +626,7 @@ fn hex(text: &str) -> Vec<u8> {
 #[test]
 fn documented_hex_examples_match_the_encoder() {
     let command = EnvCommand { actor: "a1".into(), episode: 7, step: 3, command: StepCommand::Act(vec![1.0, -0.5]) };
-    let expected = hex("52 43 02 00 03
+    let expected = hex("52 43 03 00 03
         02 00 00 00 00 00 00 00  61 31
         07 00 00 00 00 00 00 00
         03 00 00 00
@@ -635,8 +635,8 @@ fn documented_hex_examples_match_the_encoder() {
     assert_eq!(encode(&command), expected);
     assert_eq!(decode::<EnvCommand>(&expected), Ok(command));
 
-    let request = SampleRequest { batch_size: 100, history_length: 5 };
-    let expected = hex("52 43 02 00 06  64 00 00 00  05 00 00 00");
+    let request = SampleRequest { batch_size: 100, history_length: 5, drawn: 2950 };
+    let expected = hex("52 43 03 00 06  64 00 00 00  05 00 00 00  86 0b 00 00 00 00 00 00");
     assert_eq!(encode(&request), expected);
     assert_eq!(decode::<SampleRequest>(&expected), Ok(request));
 }
@@ -726,8 +726,8 @@ fn documented_layout_matches_encoder() {
                 .0,
         ),
         (
-            encode(&SampleRequest { batch_size: 100, history_length: 5 }),
-            Wire::new(Kind::SampleRequest).u32(100).u32(5).0,
+            encode(&SampleRequest { batch_size: 100, history_length: 5, drawn: 2950 }),
+            Wire::new(Kind::SampleRequest).u32(100).u32(5).u64(2950).0,
         ),
         (
             encode(&SampleReply::Batch(batch(1, 1, 1, 1))),
@@ -788,7 +788,7 @@ fn documented_sizes_match_the_encoder() {
         let summary = if c.episode_end.is_some() { 12 } else { 0 };
         assert_eq!(encode(&c).len(), 87 + a + 8 * n * o + 4 * n * act + 6 * n + summary);
     }
-    assert_eq!(encode(&SampleRequest { batch_size: 1, history_length: 2 }).len(), 13);
+    assert_eq!(encode(&SampleRequest { batch_size: 1, history_length: 2, drawn: 0 }).len(), 21);
     for (b, l, o, act) in [(1, 1, 1, 1), (3, 2, 2, 1), (2, 0, 3, 1), (4, 5, 0, 2)] {
         let (w, bo, ba, bw) = (l.max(1), b * o, b * act, b * l.max(1));
         let expected = 121 + 8 * bo + 4 * ba + 16 * b + 8 * bw * o + 8 * bw * act;

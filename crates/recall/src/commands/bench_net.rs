@@ -239,17 +239,18 @@ pub fn replay(seconds: f64, actors: usize) -> anyhow::Result<()> {
                 }
             });
         }
-        let request = encode(&SampleRequest { batch_size: 100, history_length: 5 });
+        let mut drawn = 0;
         let mut latencies = Vec::new();
         let started = Instant::now();
         let measure_from = Duration::from_secs(2);
         let mut at_start = None;
         while started.elapsed().as_secs_f64() < seconds {
+            let request = encode(&SampleRequest { batch_size: 100, history_length: 5, drawn });
             let clock = Instant::now();
             let replies = context
                 .session
                 .get(context.keys.replay_sample())
-                .payload(request.clone())
+                .payload(request)
                 .priority(Priority::InteractiveHigh)
                 .timeout(Duration::from_secs(5))
                 .wait()
@@ -261,6 +262,7 @@ pub fn replay(seconds: f64, actors: usize) -> anyhow::Result<()> {
                         matches!(decode::<SampleReply>(&sample.payload().to_bytes()), Ok(SampleReply::Batch(_)));
                 }
             }
+            drawn += u64::from(got_batch);
             if got_batch && started.elapsed() > measure_from {
                 latencies.push(clock.elapsed());
                 at_start.get_or_insert((Instant::now(), inserted.load(Ordering::SeqCst)));

@@ -2,11 +2,12 @@
 //! `recall replay`, `recall learner`, `recall evaluator`, all taking the same connection
 //! flags. The
 //! learner also records the run (its directory and progress table) and stops every
-//! role when the last epoch is written.
+//! role when the last epoch is written, or when the last test never comes after its
+//! learner finished (an error that names what it waited for).
 
 use anyhow::Context;
 use recall_config::RunConfig;
-use recall_node::recorder::FirstEpoch;
+use recall_node::recorder::{FirstEpoch, LearnerDone};
 use recall_node::{Connection, Mode, RunContext, StopSignal, actor, env_server, evaluator, learner, recorder, replay};
 use recall_train::RunDir;
 use tracing::info;
@@ -62,10 +63,19 @@ pub fn run(command: RoleCommand) -> anyhow::Result<()> {
             let mut run_dir = run_dir.with_context(|| format!("opening run directory {}", path.display()))?;
             let first = if *resume { FirstEpoch::NextToEnd } else { FirstEpoch::One };
             let checkpoint = Some(run_dir.checkpoint_path());
+            let done = LearnerDone::default();
             std::thread::scope(|scope| {
-                let learning = scope.spawn(|| learner::run(&context, id, checkpoint, *resume));
-                let records = recorder::record(&context, Some(&mut run_dir), first, &mut QuietLog);
-                context.broadcast_stop("the run is over")?;
+                let learning = scope.spawn(|| {
+                    let result = learner::run(&context, id, checkpoint, *resume);
+                    done.set();
+                    result
+                });
+                let records = recorder::record(&context, Some(&mut run_dir), first, &mut QuietLog, &done);
+                let reason = match &records {
+                    Ok(_) => "the run is over".to_string(),
+                    Err(error) => format!("the learner process failed: {error:#}"),
+                };
+                context.broadcast_stop(&reason)?;
                 context.stop.stop();
                 learning.join().expect("the learner thread panicked")?;
                 records.map(|_| ())
