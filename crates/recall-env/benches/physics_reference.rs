@@ -34,12 +34,34 @@ fn energy_drift(mut robot: Robot, hinge_angles: &[f32], steps: usize) -> f64 {
     largest
 }
 
+/// A passive pendulum's set-up, as its energy test makes it.
+struct DriftCase {
+    name: &'static str,
+    build: fn() -> Robot,
+    hinge_angles: &'static [f32],
+    steps: usize,
+    /// The test's energy scale, `m g l` of a pole (J).
+    scale: f64,
+}
+
 fn pendulum_drifts() {
-    let cases: [(&str, fn() -> Robot, &[f32], usize, f64); 2] = [
-        ("InvertedPendulum", inverted_pendulum::build, &[0.15], 20, 5.0 * 9.8 * 0.3),
-        ("InvertedDoublePendulum", || inverted_double_pendulum::build().0, &[0.1, -0.1], 15, 4.2 * 9.8 * 0.6),
+    let cases = [
+        DriftCase {
+            name: "InvertedPendulum",
+            build: inverted_pendulum::build,
+            hinge_angles: &[0.15],
+            steps: 20,
+            scale: 5.0 * 9.8 * 0.3,
+        },
+        DriftCase {
+            name: "InvertedDoublePendulum",
+            build: || inverted_double_pendulum::build().0,
+            hinge_angles: &[0.1, -0.1],
+            steps: 15,
+            scale: 4.2 * 9.8 * 0.6,
+        },
     ];
-    for (name, build, angles, steps, scale) in cases {
+    for DriftCase { name, build, hinge_angles: angles, steps, scale } in cases {
         let drifts: Vec<String> = (1..=4)
             .map(|iterations| {
                 let mut robot = build();
@@ -92,7 +114,7 @@ fn bang_bang_overshoot(description: &'static WalkerDescription, period: usize) -
     env.reset(3, &mut obs).expect("reset");
     let mut largest: f32 = 0.0;
     for t in 0..300 {
-        let push = if (t / period) % 2 == 0 { 1.0 } else { -1.0 };
+        let push = if (t / period).is_multiple_of(2) { 1.0 } else { -1.0 };
         let step = env.step(&vec![push; joints], &mut obs).expect("a step");
         largest = (0..joints).map(|j| obs[8 + 2 * j].abs()).fold(largest, f32::max);
         if step.done() {
