@@ -15,13 +15,12 @@
 //! [`super::locomotion`].
 //!
 //! Differences from PyBullet: the fixed auxiliary capsules are geoms of the torso body
-//! rather than separate links, so the mean position (for progress and heading) is over the
-//! torso and the eight jointed links, not PyBullet's thirteen links (their inertias are
-//! PyBullet's, the auxiliary links' summed into the torso's); the legs do not
+//! rather than separate links (their inertias summed into the torso's; for progress and
+//! heading their centres are tracked as PyBullet's links are); the legs do not
 //! collide with each other. At reset the ankles start at their 30° limit (PyBullet starts
 //! them near 0°, outside their range, and lets the limit push them in).
 
-use super::locomotion::{CONTROL_DT, Posture, SUB_STEPS, Walker, WalkerBody, WalkerDescription};
+use super::locomotion::{CONTROL_DT, Posture, SUB_STEPS, TrackedPoint, Walker, WalkerBody, WalkerDescription};
 use super::physics::{Inertia, JointKind, Robot, capsule};
 
 /// Solver iterations per physics step: one, as PyBullet's own sub-steps (limits tested).
@@ -82,7 +81,11 @@ pub fn build() -> WalkerBody {
     let torso = robot.add_body([0.0, 0.0, TORSO_Z], DENSITY, &torso_geoms, TORSO_INERTIA);
     let mut parts = vec![torso.body];
     let mut feet = Vec::with_capacity(4);
+    // PyBullet's parts: the torso, and per leg its fixed link (here a geom of the torso),
+    // then the hip and foot links with their joints'.
+    let mut tracked = vec![TrackedPoint::centre_of(&robot, torso.body)];
     for leg in &LEGS {
+        tracked.push(TrackedPoint::on(&robot, torso.body, at_torso_height(along(leg, 0.5))));
         let hip_at = at_torso_height(along(leg, 1.0));
         let hip = robot.add_body(hip_at, DENSITY, &[capsule([0.0; 3], along(leg, 1.0), RADIUS)], HIP_INERTIA);
         robot.add_joint(JointKind::Hinge, torso.body, hip.body, hip_at, [0.0, 0.0, 1.0], Some(HIP_LIMITS));
@@ -90,10 +93,13 @@ pub fn build() -> WalkerBody {
         let foot = robot.add_body(ankle_at, DENSITY, &[capsule([0.0; 3], along(leg, 2.0), RADIUS)], FOOT_INERTIA);
         robot.add_joint(JointKind::Hinge, hip.body, foot.body, ankle_at, leg.ankle_axis, Some(leg.ankle_limits));
         parts.extend([hip.body, foot.body]);
+        tracked.extend(TrackedPoint::jointed(&robot, hip.body, hip_at));
+        tracked.extend(TrackedPoint::jointed(&robot, foot.body, ankle_at));
         feet.push(foot.collider);
     }
     robot.remove_joint_damping();
-    WalkerBody { robot, torso: torso.body, parts, feet }
+    tracked.push(TrackedPoint::FLOOR);
+    WalkerBody { robot, torso: torso.body, parts, tracked, feet }
 }
 
 /// The Ant task with its time limit.
@@ -105,6 +111,12 @@ pub fn ant(max_episode_steps: usize) -> Walker {
 mod tests {
     use super::super::locomotion::checks;
     use super::*;
+
+    #[test]
+    fn it_tracks_pybullets_parts() {
+        // Torso, five per leg, floor.
+        checks::tracks_pybullets_parts(&DESCRIPTION, 22);
+    }
 
     #[test]
     fn the_total_mass_is_pybullets() {

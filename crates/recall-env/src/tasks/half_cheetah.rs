@@ -18,7 +18,7 @@
 
 use std::f32::consts::PI;
 
-use super::locomotion::{CONTROL_DT, Posture, SUB_STEPS, Walker, WalkerBody, WalkerDescription};
+use super::locomotion::{CONTROL_DT, Posture, SUB_STEPS, TrackedPoint, Walker, WalkerBody, WalkerDescription};
 use super::physics::{BodyPart, Inertia, JointKind, Robot, capsule};
 
 /// PyBullet's density for geoms without a mass of their own (kg/m³).
@@ -153,6 +153,8 @@ pub fn build() -> WalkerBody {
     );
     robot.add_planar_root(torso.body);
     let mut parts: Vec<BodyPart> = Vec::with_capacity(6);
+    // PyBullet's parts: the planar root's pivot is the torso's centre.
+    let mut tracked = TrackedPoint::planar_root(&robot, torso.body, TORSO).to_vec();
     for (i, segment) in SEGMENTS.iter().enumerate() {
         let density = segment.mass.map_or(DENSITY, |mass| mass / capsule_volume(segment.half_length));
         let inertia = Inertia { moments: segment.moments, centre: Some([0.0; 3]) };
@@ -160,13 +162,15 @@ pub fn build() -> WalkerBody {
         // Each leg is a chain hanging from the torso: thighs at 0 and 3.
         let parent = if i % 3 == 0 { torso.body } else { parts[i - 1].body };
         robot.add_joint(JointKind::Hinge, parent, part.body, segment.origin, AXIS, Some(segment.range));
+        tracked.extend(TrackedPoint::jointed(&robot, part.body, segment.origin));
         parts.push(part);
     }
+    tracked.push(TrackedPoint::FLOOR);
     robot.remove_joint_damping();
     let feet = [5, 4, 3, 2, 1, 0].map(|i| parts[i].collider).to_vec();
     let mut bodies = vec![torso.body];
     bodies.extend(parts.iter().map(|p| p.body));
-    WalkerBody { robot, torso: torso.body, parts: bodies, feet }
+    WalkerBody { robot, torso: torso.body, parts: bodies, tracked, feet }
 }
 
 /// The HalfCheetah task with its time limit.
@@ -182,6 +186,12 @@ mod tests {
     #[test]
     fn sizes_bounds_and_velocity_entries_match_pybullet() {
         checks::sizes(&DESCRIPTION, 26, 6);
+    }
+
+    #[test]
+    fn it_tracks_pybullets_parts() {
+        // The root's three, torso, two per leg segment, floor.
+        checks::tracks_pybullets_parts(&DESCRIPTION, 17);
     }
 
     #[test]

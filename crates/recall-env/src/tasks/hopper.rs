@@ -6,7 +6,7 @@
 //! the torso is above 0.8 m and its pitch within ±1 rad. Observation 15 = 8 + 3 × 2 + 1
 //! (the foot's ground contact); see [`super::locomotion`].
 
-use super::locomotion::{CONTROL_DT, Posture, SUB_STEPS, Walker, WalkerBody, WalkerDescription};
+use super::locomotion::{CONTROL_DT, Posture, SUB_STEPS, TrackedPoint, Walker, WalkerBody, WalkerDescription};
 use super::physics::{Inertia, JointKind, Robot, capsule};
 
 /// Solver iterations per physics step: one, as PyBullet's own sub-steps (limits tested).
@@ -43,9 +43,16 @@ pub fn build() -> WalkerBody {
     robot.add_joint(JointKind::Hinge, thigh.body, leg.body, [0.0, 0.0, 0.6], AXIS, Some(THIGH_LIMITS));
     robot.add_joint(JointKind::Hinge, leg.body, foot.body, [0.0, 0.0, 0.1], AXIS, Some(FOOT_LIMITS));
     robot.remove_joint_damping();
+    // PyBullet's parts: the planar root's pivot is at the origin, 1.25 m below the torso.
+    let mut tracked = TrackedPoint::planar_root(&robot, torso.body, [0.0; 3]).to_vec();
+    tracked.extend(TrackedPoint::jointed(&robot, thigh.body, [0.0, 0.0, 1.05]));
+    tracked.extend(TrackedPoint::jointed(&robot, leg.body, [0.0, 0.0, 0.6]));
+    tracked.extend(TrackedPoint::jointed(&robot, foot.body, [0.0, 0.0, 0.1]));
+    tracked.push(TrackedPoint::FLOOR);
     WalkerBody {
         robot,
         torso: torso.body,
+        tracked,
         parts: vec![torso.body, thigh.body, leg.body, foot.body],
         feet: vec![foot.collider],
     }
@@ -61,6 +68,12 @@ mod tests {
     use super::super::locomotion::checks;
     use super::*;
     use crate::env::Env;
+
+    #[test]
+    fn it_tracks_pybullets_parts() {
+        // PyBullet's link0_2, torso, link0_3, link0_4, link0_6, thigh, link0_8, leg, link0_10, foot, floor.
+        checks::tracks_pybullets_parts(&DESCRIPTION, 11);
+    }
 
     #[test]
     fn the_total_mass_is_pybullets() {
@@ -113,11 +126,13 @@ mod tests {
 
     #[test]
     fn random_actions_earn_a_return_in_the_documented_range() {
-        // Random torques topple the hopper within about ten steps: PyBullet's does in 9.5
-        // on average, for a return of 19.6 (10 episodes, pybullet 3.2.7); ours in 14.9, for
-        // 2.6 (`benches/physics_reference.rs`). Documented ranges for the mean of 10 episodes: return [−20, 60], length [5, 20] steps.
+        // Random torques topple the hopper within about fifteen steps: PyBullet's does in
+        // 9.5 on average, for a return of 19.6 (10 episodes, pybullet 3.2.7), ours in 14.9,
+        // for 20.3 (`benches/physics_reference.rs`). Most of that return is progress earned
+        // by leaning back (see `TrackedPoint`). Documented ranges for the mean of 10
+        // episodes: return [5, 40], length [5, 20] steps.
         let (ret, length) = checks::random_return(&DESCRIPTION, 10);
-        assert!((-20.0..60.0).contains(&ret), "average random return {ret} over episodes of {length} steps");
+        assert!((5.0..40.0).contains(&ret), "average random return {ret} over episodes of {length} steps");
         assert!((5.0..20.0).contains(&length), "random episodes last {length} steps on average");
     }
 }

@@ -13,15 +13,16 @@
 //! | then | 1.0 per watched part touching the ground, else 0.0 |
 //!
 //! Reward per step: alive bonus (+1 while the walker's posture rule holds, else −1),
-//! progress (the change of the potential `−distance to target / control dt`), electricity
+//! progress (the change of the potential `−distance to target / control dt`, the distance
+//! from PyBullet's `body_xyz`: see [`TrackedPoint`]), electricity
 //! cost `−2 · mean|a · speed| − 0.1 · mean a²` (speed as observed), and `−0.1` per joint
 //! within 1% of a limit. An alive bonus of −1 terminates the episode, except for
 //! HalfCheetah, whose episodes run to the time limit (PyBullet's `HalfCheetahBulletEnv`
 //! overrides `_isDone` to `False`). Torque on joint `i` is `power × coefficient_i × a_i`,
 //! `a` clipped to ±1.
 //!
-//! Each step also reports the distance travelled along x since reset (the mean over the
-//! parts, as the potential), which the return alone does not show: standing still for
+//! Each step also reports the distance travelled along x since reset (the mean of the
+//! links' centres of mass), which the return alone does not show: standing still for
 //! 1 000 steps earns about as much alive bonus as walking.
 //!
 //! Reset perturbs every joint uniformly by ±0.1 from its build pose, kept within the
@@ -29,7 +30,7 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rapier3d::prelude::{ColliderHandle, RigidBodyHandle};
+use rapier3d::prelude::{ColliderHandle, RigidBodyHandle, Vector};
 
 use super::physics::{Robot, roll_pitch_yaw};
 use crate::env::{ActionBounds, Env, EnvError, Step, TaskSpec, check_sizes};
@@ -50,10 +51,66 @@ pub const VELOCITY_ENTRIES: [usize; 3] = [3, 4, 5];
 pub struct WalkerBody {
     pub robot: Robot,
     pub torso: RigidBodyHandle,
-    /// Every link; the mean of their x and y is the robot's position on the ground.
+    /// Every link; the mean of their centres of mass is where the robot is, for the
+    /// distance a step reports.
     pub parts: Vec<RigidBodyHandle>,
+    /// PyBullet's `parts`, whose mean x and y are its `body_xyz`: the potential and the
+    /// heading to the target are measured from there.
+    pub tracked: Vec<TrackedPoint>,
     /// The geoms whose ground contact is observed, in PyBullet's `foot_list` order.
     pub feet: Vec<ColliderHandle>,
+}
+
+/// A point of PyBullet's `parts`, whose mean x and y make the position PyBullet rewards
+/// progress of (`body_xyz`). Those are all the links of PyBullet's MJCF import, not only
+/// the massive ones: each link's centre of mass, the massless link Bullet adds at every
+/// joint, the three massless links of a planar root (slide x, slide z, hinge y), which sit
+/// at the root's pivot, and the floor, which never moves. The Hopper's and Walker2D's pivot
+/// is at the origin, 1.25 m below the torso, so leaning back moves three of their eleven
+/// or seventeen points forward (by 1.25 m × sin of the lean) and earns progress: PyBullet's
+/// randomly driven Hopper earns 2.0 progress a step, most of it so.
+#[derive(Debug, Clone, Copy)]
+pub struct TrackedPoint {
+    /// The body the point is fixed to; `None` for the floor.
+    body: Option<RigidBodyHandle>,
+    /// Where, in the body's frame (or the world's).
+    local: Vector,
+}
+
+impl TrackedPoint {
+    /// PyBullet's `floor` part, at the origin.
+    pub const FLOOR: Self = Self { body: None, local: Vector::ZERO };
+
+    /// The point of `body` that is at `world` in the build pose.
+    pub fn on(robot: &Robot, body: RigidBodyHandle, world: [f32; 3]) -> Self {
+        let local = robot.body(body).position().inverse().transform_point(Vector::from(world));
+        Self { body: Some(body), local }
+    }
+
+    /// The centre of mass of `body`.
+    pub fn centre_of(robot: &Robot, body: RigidBodyHandle) -> Self {
+        Self { body: Some(body), local: robot.body(body).mass_properties().local_mprops.local_com }
+    }
+
+    /// A jointed link: the massless link Bullet adds at its joint (`joint_at`, in the build
+    /// pose), then the link's centre of mass.
+    pub fn jointed(robot: &Robot, body: RigidBodyHandle, joint_at: [f32; 3]) -> [Self; 2] {
+        [Self::on(robot, body, joint_at), Self::centre_of(robot, body)]
+    }
+
+    /// A planar root's three massless links at its pivot (`pivot`, in the build pose),
+    /// then the torso's centre of mass.
+    pub fn planar_root(robot: &Robot, torso: RigidBodyHandle, pivot: [f32; 3]) -> [Self; 4] {
+        let at_pivot = Self::on(robot, torso, pivot);
+        [at_pivot, at_pivot, at_pivot, Self::centre_of(robot, torso)]
+    }
+
+    fn position(&self, robot: &Robot) -> Vector {
+        match self.body {
+            Some(body) => robot.body(body).position().transform_point(self.local),
+            None => self.local,
+        }
+    }
 }
 
 /// The state the alive rule looks at.
@@ -87,8 +144,8 @@ pub struct Walker {
     body: Option<WalkerBody>,
     /// Torso height at reset: entry 0 is measured from it.
     initial_z: f32,
-    /// The robot's x at reset (the mean over its parts, as the potential): the step's
-    /// `distance` is measured from it.
+    /// The mean x of the links' centres of mass at reset: the step's `distance` is
+    /// measured from it.
     initial_x: f32,
     potential: f64,
     elapsed: usize,
@@ -100,10 +157,13 @@ pub struct Walker {
     contacts: Vec<f32>,
 }
 
-/// Where the walker stands, for the potential and the heading.
+/// Where the walker stands.
 struct Placement {
+    /// PyBullet's `body_xyz` x and y, for the potential and the heading.
     x: f32,
     y: f32,
+    /// The mean x of the links' centres of mass, for the distance.
+    centre_x: f32,
     z: f32,
     rpy: [f32; 3],
 }
@@ -136,14 +196,17 @@ impl Walker {
     }
 
     fn place(body: &WalkerBody) -> Placement {
-        let (mut x, mut y) = (0.0, 0.0);
-        for &part in &body.parts {
-            let centre = body.robot.body(part).center_of_mass();
-            (x, y) = (x + centre.x, y + centre.y);
-        }
-        let n = body.parts.len() as f32;
+        let tracked = body.tracked.iter().map(|point| point.position(&body.robot)).sum::<Vector>();
+        let centres = body.parts.iter().map(|&part| body.robot.body(part).center_of_mass().x).sum::<f32>();
+        let mean = tracked / body.tracked.len() as f32;
         let torso = body.robot.body(body.torso);
-        Placement { x: x / n, y: y / n, z: torso.center_of_mass().z, rpy: roll_pitch_yaw(torso.rotation()) }
+        Placement {
+            x: mean.x,
+            y: mean.y,
+            centre_x: centres / body.parts.len() as f32,
+            z: torso.center_of_mass().z,
+            rpy: roll_pitch_yaw(torso.rotation()),
+        }
     }
 
     /// PyBullet's `calc_potential`: minus the distance to the target per control step.
@@ -202,7 +265,7 @@ impl Env for Walker {
         self.body = Some(body);
         let at = self.observe(obs);
         self.potential = Self::potential(&at);
-        self.initial_x = at.x;
+        self.initial_x = at.centre_x;
         self.elapsed = 0;
         Ok(())
     }
@@ -247,7 +310,7 @@ impl Env for Walker {
         if terminated || truncated {
             self.body = None;
         }
-        Ok(Step { reward, terminated, truncated, distance: Some(at.x - self.initial_x) })
+        Ok(Step { reward, terminated, truncated, distance: Some(at.centre_x - self.initial_x) })
     }
 }
 
@@ -282,6 +345,14 @@ pub mod checks {
 
     /// The robot's total mass is PyBullet's for the same task (`getDynamicsInfo` summed
     /// over the links, as `benches/pybullet_reference.py` prints it), within 0.1%.
+    /// The walker tracks as many points as PyBullet has `parts` (`len(robot.parts)` in
+    /// pybullet 3.2.7), the floor last.
+    pub fn tracks_pybullets_parts(description: &'static WalkerDescription, pybullet: usize) {
+        let body = (description.build)();
+        assert_eq!(body.tracked.len(), pybullet, "{} tracks the wrong number of points", description.name);
+        assert!(body.tracked.last().is_some_and(|point| point.body.is_none()), "the floor is tracked");
+    }
+
     pub fn total_mass_is_pybullets(description: &'static WalkerDescription, pybullet: f32) {
         let body = (description.build)();
         let mass: f32 = body.parts.iter().map(|&p| body.robot.body(p).mass()).sum();
@@ -336,14 +407,17 @@ pub mod checks {
     }
 
     /// Moving forward earns progress of about the speed per step (potential is distance
-    /// over the control step), moving backward loses it; the distance reported is the
-    /// progress times the control step, with the same sign.
+    /// over the control step), moving backward loses it. A shove moves every tracked point
+    /// but the floor, so the progress times the control step is the distance reported
+    /// times the share of PyBullet's points that move, with the same sign.
     pub fn forward_beats_backward(description: &'static WalkerDescription) {
         let ((forward, ahead), (backward, behind)) =
             (progress_after_shove(description, 1.0), progress_after_shove(description, -1.0));
+        let points = (description.build)().tracked.len() as f64;
         for (progress, distance) in [(forward, ahead), (backward, behind)] {
-            let expected = progress * f64::from(CONTROL_DT);
-            assert!((f64::from(distance) - expected).abs() < 1e-3, "distance {distance}, progress × dt {expected}");
+            let expected = f64::from(distance) * (points - 1.0) / points;
+            let moved = progress * f64::from(CONTROL_DT);
+            assert!((moved - expected).abs() < 1e-4, "progress × dt {moved}, distance × moving share {expected}");
         }
         assert!(forward > 0.5 && backward < -0.5, "progress forward {forward}, backward {backward}");
     }

@@ -8,7 +8,7 @@
 //! left foot contact); see [`super::locomotion`].
 
 use super::hopper::{LEG_INERTIA, THIGH_INERTIA, TORSO_INERTIA};
-use super::locomotion::{CONTROL_DT, Posture, SUB_STEPS, Walker, WalkerBody, WalkerDescription};
+use super::locomotion::{CONTROL_DT, Posture, SUB_STEPS, TrackedPoint, Walker, WalkerBody, WalkerDescription};
 use super::physics::{Inertia, JointKind, Robot, capsule};
 
 /// Solver iterations per physics step: one, as PyBullet's own sub-steps (limits tested).
@@ -36,6 +36,8 @@ pub fn build() -> WalkerBody {
     let torso = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0, 0.0, 1.45], [0.0, 0.0, 1.05], 0.05)], TORSO_INERTIA);
     robot.add_planar_root(torso.body);
     let mut parts = vec![torso.body];
+    // PyBullet's parts: the planar root's pivot is at the origin, 1.25 m below the torso.
+    let mut tracked = TrackedPoint::planar_root(&robot, torso.body, [0.0; 3]).to_vec();
     let mut feet = Vec::with_capacity(2);
     for _ in ["right", "left"] {
         let thigh =
@@ -46,10 +48,14 @@ pub fn build() -> WalkerBody {
         robot.add_joint(JointKind::Hinge, thigh.body, leg.body, [0.0, 0.0, 0.6], AXIS, Some(THIGH_LIMITS));
         robot.add_joint(JointKind::Hinge, leg.body, foot.body, [0.0, 0.0, 0.1], AXIS, Some(FOOT_LIMITS));
         parts.extend([thigh.body, leg.body, foot.body]);
+        tracked.extend(TrackedPoint::jointed(&robot, thigh.body, [0.0, 0.0, 1.05]));
+        tracked.extend(TrackedPoint::jointed(&robot, leg.body, [0.0, 0.0, 0.6]));
+        tracked.extend(TrackedPoint::jointed(&robot, foot.body, [0.0, 0.0, 0.1]));
         feet.push(foot.collider);
     }
     robot.remove_joint_damping();
-    WalkerBody { robot, torso: torso.body, parts, feet }
+    tracked.push(TrackedPoint::FLOOR);
+    WalkerBody { robot, torso: torso.body, parts, tracked, feet }
 }
 
 /// The Walker2D task with its time limit.
@@ -61,6 +67,12 @@ pub fn walker2d(max_episode_steps: usize) -> Walker {
 mod tests {
     use super::super::locomotion::checks;
     use super::*;
+
+    #[test]
+    fn it_tracks_pybullets_parts() {
+        // The root's three, torso, six per leg, floor.
+        checks::tracks_pybullets_parts(&DESCRIPTION, 17);
+    }
 
     #[test]
     fn the_total_mass_is_pybullets() {
@@ -100,10 +112,11 @@ mod tests {
     #[test]
     fn random_actions_earn_a_return_in_the_documented_range() {
         // Random torques topple the walker within about fifteen steps: PyBullet's does in
-        // 14.0 on average, for a return of 16.7 (10 episodes, pybullet 3.2.7); ours in 14.7,
-        // for 4.2 (`benches/physics_reference.rs`). Documented ranges for the mean of 10 episodes: return [−20, 60], length [7, 28] steps.
+        // 14.0 on average, for a return of 16.7 (10 episodes, pybullet 3.2.7), ours in 14.7,
+        // for 15.5 (`benches/physics_reference.rs`). Documented ranges for the mean of 10
+        // episodes: return [5, 40], length [7, 28] steps.
         let (ret, length) = checks::random_return(&DESCRIPTION, 10);
-        assert!((-20.0..60.0).contains(&ret), "average random return {ret} over episodes of {length} steps");
+        assert!((5.0..40.0).contains(&ret), "average random return {ret} over episodes of {length} steps");
         assert!((7.0..28.0).contains(&length), "random episodes last {length} steps on average");
     }
 }
