@@ -1,5 +1,6 @@
 //! InvertedPendulum, after PyBullet's `InvertedPendulumBulletEnv-v0`: a cart on a slider
-//! (±1 m) pushed by `100 × a` newtons, a pole on a hinge (±90°), no ground. One physics
+//! (±1 m) pushed by `100 × a` newtons, a pole on an unlimited hinge (the
+//! file's ±90° range is `limited="false"`), no ground. One physics
 //! step of 0.0165 s per control step, gravity 9.8. Reward 1 per step; the episode
 //! terminates when the pole leans more than 0.2 rad. Reset puts the pole at an angle
 //! drawn uniformly from ±0.1 rad.
@@ -8,8 +9,6 @@
 //! Geometry as PyBullet's `inverted_pendulum.xml`: the cart a capsule of radius 0.1 and
 //! half-length 0.1 along x, the pole a capsule of radius 0.049 from the hinge to
 //! `(0.001, 0, 0.6)` (the slight lean breaks the symmetry), density 1000.
-
-use std::f32::consts::FRAC_PI_2;
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -40,7 +39,7 @@ pub fn build() -> Robot {
     let cart = robot.add_body([0.0; 3], 1000.0, &[capsule([-0.1, 0.0, 0.0], [0.1, 0.0, 0.0], 0.1)], CART_INERTIA);
     let pole = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0; 3], [0.001, 0.0, 0.6], 0.049)], POLE_INERTIA);
     robot.add_joint(JointKind::Slider, anchor, cart.body, [0.0; 3], [1.0, 0.0, 0.0], Some([-1.0, 1.0]));
-    robot.add_joint(JointKind::Hinge, cart.body, pole.body, [0.0; 3], [0.0, 1.0, 0.0], Some([-FRAC_PI_2, FRAC_PI_2]));
+    robot.add_joint(JointKind::Hinge, cart.body, pole.body, [0.0; 3], [0.0, 1.0, 0.0], None);
     robot.remove_joint_damping();
     robot
 }
@@ -198,6 +197,25 @@ mod tests {
             assert!(drift < 0.01 * scale, "energy drifted by {drift} J");
         }
         assert!(robot.joint_state(HINGE).0 > 0.2, "the pole should have moved");
+    }
+
+    /// In zero gravity a pole spun at 5 rad/s on a free cart loses kinetic energy to
+    /// Bullet's link damping as PyBullet's does: from 8.933 J after the first step to
+    /// 7.718 J after the 31st, a ratio of 0.864 (pybullet 3.2.7; 0.982 with its damping set
+    /// to zero, so most of the loss is the damping).
+    #[test]
+    fn a_spinning_pole_loses_energy_to_link_damping_as_pybullets() {
+        let mut robot = build();
+        robot.world.gravity = rapier3d::prelude::Vector::ZERO;
+        robot.spin_joint(HINGE, 5.0);
+        robot.step(&[0.0, 0.0]).unwrap();
+        let start = robot.kinetic_energy();
+        assert!((start - 8.933).abs() < 0.05, "kinetic energy {start} J after a step, PyBullet's 8.933");
+        for _ in 0..30 {
+            robot.step(&[0.0, 0.0]).unwrap();
+        }
+        let ratio = robot.kinetic_energy() / start;
+        assert!((ratio - 0.864).abs() < 0.02, "kept {ratio} of the kinetic energy, PyBullet 0.864");
     }
 
     #[test]

@@ -25,6 +25,12 @@ use rapier3d::prelude::*;
 /// PyBullet's scenes use `gravity=9.8`, not MuJoCo's 9.81.
 pub const GRAVITY: f32 = 9.8;
 
+/// Bullet's damping of every multibody link, which PyBullet leaves at btMultiBody's
+/// default of 0.04 for both its linear and angular coefficients: each link feels a force
+/// `−m v (0.04 + 0.04 |v|)` and a torque `−I ω (0.04 + 0.04 |ω|)`. A pole spinning at
+/// 5 rad/s in zero gravity loses 14% of its kinetic energy in 30 control steps to it.
+pub const LINK_DAMPING: f32 = 0.04;
+
 /// Collision group of robot geoms: they touch the ground only, as PyBullet's MJCF
 /// models with `conaffinity="0"` (or chains whose only possible contacts are parents).
 const ROBOT: Group = Group::GROUP_1;
@@ -84,6 +90,17 @@ pub struct Robot {
     ground: Option<ColliderHandle>,
     /// The joints in PyBullet's order (the order of the MJCF file), which is the action order.
     pub joints: Vec<Joint>,
+    /// Every dynamic body, for the link damping.
+    links: Vec<Link>,
+}
+
+/// A dynamic body and what its damping needs.
+#[derive(Debug, Clone, Copy)]
+struct Link {
+    body: RigidBodyHandle,
+    mass: f32,
+    /// Principal moments of inertia about the body frame's axes.
+    moments: Vector,
 }
 
 /// A capsule between two points given in the owning body's frame.
@@ -97,7 +114,7 @@ impl Robot {
         let mut world = PhysicsWorld { gravity: Vector::new(0.0, 0.0, -GRAVITY), ..PhysicsWorld::default() };
         world.integration_parameters.dt = control_dt / sub_steps as f32;
         world.integration_parameters.num_solver_iterations = solver_iterations;
-        Self { world, sub_steps, ground: None, joints: Vec::new() }
+        Self { world, sub_steps, ground: None, joints: Vec::new(), links: Vec::new() }
     }
 
     /// The plane `z = 0`.
@@ -128,7 +145,8 @@ impl Robot {
         let geometry: MassProperties =
             geoms.iter().map(|geom| geom.shape.mass_properties(density).transform_by(&geom.position)).sum();
         let centre = inertia.centre.map_or(geometry.local_com, Vector::from);
-        let mass_properties = MassProperties::new(centre, geometry.mass(), Vector::from(inertia.moments));
+        let (mass, moments) = (geometry.mass(), Vector::from(inertia.moments));
+        let mass_properties = MassProperties::new(centre, mass, moments);
         let body = self.world.insert_body(
             RigidBodyBuilder::dynamic()
                 .translation(Vector::from(origin))
@@ -151,6 +169,7 @@ impl Robot {
         // rapier would otherwise take in the additional mass only at the first step.
         let PhysicsWorld { bodies, colliders, .. } = &mut self.world;
         bodies[body].recompute_mass_properties_from_colliders(colliders);
+        self.links.push(Link { body, mass, moments });
         BodyPart { body, collider }
     }
 
@@ -250,13 +269,20 @@ impl Robot {
         Ok(())
     }
 
+    /// Sets every link's force and torque for the next physics step: its damping, then
+    /// the joints' efforts.
     fn apply_efforts(&mut self, efforts: &[f32]) {
         let bodies = &mut self.world.bodies;
-        for joint in &self.joints {
-            for handle in [joint.parent, joint.child] {
-                bodies[handle].reset_forces(false);
-                bodies[handle].reset_torques(false);
-            }
+        for link in &self.links {
+            let body = &mut bodies[link.body];
+            let (v, w) = (body.linvel(), body.angvel());
+            let rotation = *body.rotation();
+            let spin = rotation * (link.moments * (rotation.inverse() * w));
+            let force = -link.mass * LINK_DAMPING * (1.0 + v.length()) * v;
+            body.reset_forces(false);
+            body.reset_torques(false);
+            body.add_force(force, false);
+            body.add_torque(-LINK_DAMPING * (1.0 + w.length()) * spin, false);
         }
         for (joint, &effort) in self.joints.iter().zip(efforts) {
             let push = *bodies[joint.parent].rotation() * joint.axis * effort;
@@ -283,9 +309,22 @@ impl Robot {
     /// Sets the root's velocity along x (its first degree of freedom), as a shove would.
     #[cfg(test)]
     pub fn shove(&mut self, speed: f32) {
+        self.set_speed_of_freedom(0, speed);
+    }
+
+    /// Sets joint `i`'s velocity, leaving the others'.
+    #[cfg(test)]
+    pub fn spin_joint(&mut self, i: usize, speed: f32) {
+        let (multibody, link_id) = self.world.multibody_joints.get(self.joints[i].handle).expect("joint in the world");
+        let freedom = multibody.link(link_id).expect("link of the joint").assembly_id();
+        self.set_speed_of_freedom(freedom, speed);
+    }
+
+    #[cfg(test)]
+    fn set_speed_of_freedom(&mut self, freedom: usize, speed: f32) {
         let handle = self.joints.first().expect("a robot with joints").handle;
         let (multibody, _) = self.world.multibody_joints.get_mut(handle).expect("joint in the world");
-        multibody.generalized_velocity_mut()[0] = speed;
+        multibody.generalized_velocity_mut()[freedom] = speed;
         multibody.forward_kinematics(&self.world.bodies, false);
         multibody.update_rigid_bodies(&mut self.world.bodies, true);
     }
@@ -293,18 +332,25 @@ impl Robot {
     /// Kinetic plus potential energy of every dynamic body (for the conservation tests and
     /// the `physics_reference` bench).
     pub fn mechanical_energy(&self) -> f64 {
-        self.world
-            .bodies
-            .iter()
-            .filter(|(_, body)| body.is_dynamic())
-            .map(|(_, body)| {
+        let potential: f64 =
+            self.dynamic_bodies().map(|body| f64::from(body.mass() * GRAVITY * body.center_of_mass().z)).sum();
+        self.kinetic_energy() + potential
+    }
+
+    /// Kinetic energy of every dynamic body.
+    pub fn kinetic_energy(&self) -> f64 {
+        self.dynamic_bodies()
+            .map(|body| {
                 let (v, w) = (body.linvel(), body.angvel());
                 let local_w = body.rotation().inverse() * w;
                 let inertia = body.mass_properties().local_mprops.reconstruct_inertia_matrix();
-                let kinetic = 0.5 * body.mass() * v.length_squared() + 0.5 * local_w.dot(inertia * local_w);
-                f64::from(kinetic) + f64::from(body.mass() * GRAVITY * body.center_of_mass().z)
+                f64::from(0.5 * body.mass() * v.length_squared() + 0.5 * local_w.dot(inertia * local_w))
             })
             .sum()
+    }
+
+    fn dynamic_bodies(&self) -> impl Iterator<Item = &RigidBody> {
+        self.world.bodies.iter().map(|(_, body)| body).filter(|body| body.is_dynamic())
     }
 
     pub fn body(&self, handle: RigidBodyHandle) -> &RigidBody {
@@ -347,7 +393,8 @@ mod tests {
     use super::*;
 
     /// A lone hinged rod driven by a constant torque gains `τ·t/I` of angular speed, with
-    /// `I` the given moment plus the geometry's mass at the given centre (parallel axes).
+    /// `I` the given moment plus the geometry's mass at the given centre (parallel axes),
+    /// less what the link damping takes (about 0.4% here).
     #[test]
     fn a_joint_torque_accelerates_by_torque_over_the_given_inertia() {
         let mut robot = Robot::new(0.01, 4, 4);
@@ -368,7 +415,8 @@ mod tests {
         }
         let (_, speed) = robot.joint_state(0);
         let expected = 2.0 * 0.1 / (0.03 + mass * 0.1 * 0.1);
-        assert!((speed - expected).abs() < 2e-3 * expected, "speed {speed}, expected {expected}");
+        assert!((speed - expected).abs() < 1e-2 * expected, "speed {speed}, expected {expected}");
+        assert!(speed < expected, "the link damping slows it");
     }
 
     #[test]
