@@ -10,29 +10,10 @@
 //! - how long zero action keeps each walker up (seeds 0–4), and HalfCheetah's return with
 //!   zero action (seeds 0–2).
 
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use recall_env::Env;
-use recall_env::tasks::locomotion::{Walker, WalkerDescription};
+use recall_env::tasks::locomotion::{MAX_EPISODE_STEPS, Walker, WalkerDescription, episode, random_return};
 use recall_env::tasks::physics::Robot;
 use recall_env::tasks::{ant, half_cheetah, hopper, inverted_double_pendulum, inverted_pendulum, walker2d};
-
-const MAX_STEPS: usize = 1000;
-
-/// The largest energy change of `robot` over `steps` unpushed control steps.
-fn energy_drift(mut robot: Robot, hinge_angles: &[f32], steps: usize) -> f64 {
-    for (i, angle) in hinge_angles.iter().enumerate() {
-        robot.reset_joint(i + 1, *angle);
-    }
-    let efforts = vec![0.0; hinge_angles.len() + 1];
-    let start = robot.mechanical_energy();
-    let mut largest: f64 = 0.0;
-    for _ in 0..steps {
-        robot.step(&efforts).expect("a passive pendulum stays finite");
-        largest = largest.max((robot.mechanical_energy() - start).abs());
-    }
-    largest
-}
 
 /// A passive pendulum's set-up, as its energy test makes it.
 struct DriftCase {
@@ -66,7 +47,10 @@ fn pendulum_drifts() {
             .map(|iterations| {
                 let mut robot = build();
                 robot.world.integration_parameters.num_solver_iterations = iterations;
-                let drift = energy_drift(robot, angles, steps);
+                for (i, angle) in angles.iter().enumerate() {
+                    robot.reset_joint(i + 1, *angle);
+                }
+                let drift = robot.largest_energy_change(steps);
                 format!("{iterations}: {drift:.4} J ({:.2}%)", 100.0 * drift / scale)
             })
             .collect();
@@ -74,42 +58,11 @@ fn pendulum_drifts() {
     }
 }
 
-/// Return and length of one episode of `action(t)` from `seed`.
-fn episode(env: &mut Walker, seed: u64, mut action: impl FnMut(usize) -> Vec<f32>) -> (f64, usize) {
-    let mut obs = vec![0.0f32; env.spec().obs_dim];
-    env.reset(seed, &mut obs).expect("reset");
-    let mut ret = 0.0;
-    for t in 0..MAX_STEPS {
-        let step = env.step(&action(t), &mut obs).expect("a step");
-        ret += step.reward;
-        if step.done() {
-            return (ret, t + 1);
-        }
-    }
-    unreachable!("the time limit ends every episode")
-}
-
-/// Mean return and length of 10 random episodes, as the walkers' random-return tests draw them.
-fn random_episodes(description: &'static WalkerDescription) -> (f64, f64) {
-    let act_dim = description.power_coefs.len();
-    let mut env = Walker::new(description, MAX_STEPS);
-    let mut rng = ChaCha8Rng::seed_from_u64(7);
-    let (mut total, mut length) = (0.0, 0.0);
-    for seed in 0..10 {
-        let actions: Vec<Vec<f32>> =
-            (0..MAX_STEPS).map(|_| (0..act_dim).map(|_| rng.random_range(-1.0..1.0)).collect()).collect();
-        let (ret, steps) = episode(&mut env, seed, |t| actions[t].clone());
-        total += ret;
-        length += steps as f64;
-    }
-    (total / 10.0, length / 10.0)
-}
-
 /// The largest scaled joint position (observation entries 8, 10, …) under full torque
 /// that flips sign every `period` steps.
 fn bang_bang_overshoot(description: &'static WalkerDescription, period: usize) -> f32 {
     let joints = description.power_coefs.len();
-    let mut env = Walker::new(description, MAX_STEPS);
+    let mut env = Walker::new(description, MAX_EPISODE_STEPS);
     let mut obs = vec![0.0f32; env.spec().obs_dim];
     env.reset(3, &mut obs).expect("reset");
     let mut largest: f32 = 0.0;
@@ -134,9 +87,9 @@ fn walkers() {
     for (description, period) in walkers {
         let body = (description.build)();
         let mass: f32 = body.parts.iter().map(|&part| body.robot.body(part).mass()).sum();
-        let (ret, length) = random_episodes(description);
+        let (ret, length) = random_return(description, 10);
         let zeros = vec![0.0; description.power_coefs.len()];
-        let mut env = Walker::new(description, MAX_STEPS);
+        let mut env = Walker::new(description, MAX_EPISODE_STEPS);
         let limp: Vec<usize> = (0..5).map(|seed| episode(&mut env, seed, |_| zeros.clone()).1).collect();
         println!(
             "{}: total mass {mass:.3} kg; random return {ret:.1}, length {length:.1}; bang-bang largest scaled \
@@ -146,7 +99,7 @@ fn walkers() {
         );
     }
     let zeros = vec![0.0; 6];
-    let mut env = half_cheetah::half_cheetah(MAX_STEPS);
+    let mut env = half_cheetah::half_cheetah(MAX_EPISODE_STEPS);
     let returns: Vec<String> =
         (0..3).map(|seed| format!("{:.1}", episode(&mut env, seed, |_| zeros.clone()).0)).collect();
     println!("HalfCheetah: zero-action returns [{}]", returns.join(", "));

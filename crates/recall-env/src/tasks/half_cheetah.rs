@@ -209,7 +209,7 @@ mod tests {
         // Limp, the cheetah sinks until a shin touches the ground: from then on each step
         // pays −1 instead of +1, but the episode only ends at the time limit. PyBullet's
         // limp cheetah is down for 978–980 of its 1 000 steps and returns −1 355 to −1 358
-        // (seeds 0–2, pybullet 3.2.7). Ours returns −1 266 to −1 364 (seeds 0–2,
+        // (seeds 0–2, pybullet 3.2.7). Ours returns −1 269 to −1 363 (seeds 0–2,
         // `benches/physics_reference.rs`): some seeds kneel a few dozen steps later. Seed 0
         // must land within 10% of PyBullet's.
         let mut env = half_cheetah(MAX_EPISODE_STEPS);
@@ -220,7 +220,7 @@ mod tests {
 
     #[test]
     fn joint_limits_hold_under_full_torque() {
-        // PyBullet's cheetah reaches 1.25 in scaled position under this policy; ours 1.25
+        // PyBullet's cheetah reaches 1.25 in scaled position under this policy; ours 1.23
         // (`benches/physics_reference.rs` prints both).
         checks::limits_hold(&DESCRIPTION, 0.3, |t| vec![if (t / 10) % 2 == 0 { 1.0 } else { -1.0 }; 6]);
     }
@@ -234,7 +234,7 @@ mod tests {
     fn random_actions_earn_a_return_in_the_documented_range() {
         // PyBullet's random HalfCheetah runs its 1 000 steps mostly on its knees, for
         // returns of −1 474 to −1 106 (mean −1 286 over 10 episodes, pybullet 3.2.7); ours
-        // costs more (mean −1 533, `benches/physics_reference.rs`). Documented range for the mean over 5
+        // costs more (mean −1 515, `benches/physics_reference.rs`). Documented range for the mean over 5
         // episodes: [−2 000, −500].
         let (ret, length) = checks::random_return(&DESCRIPTION, 5);
         assert!((-2000.0..-500.0).contains(&ret), "average random return {ret} over episodes of {length} steps");

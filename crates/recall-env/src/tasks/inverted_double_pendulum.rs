@@ -204,21 +204,17 @@ mod tests {
         assert!(ret > 0.0 && ret < 9.36 * steps as f64);
     }
 
-    /// With no push and no damping, energy stays within 1% of `m g l` of a pole over 15
-    /// steps. It drifts by up to 0.59%; PyBullet's own double pendulum by 0.73%
+    /// With no push, energy stays within 1% of `m g l` of a pole over 15 steps. It changes
+    /// by up to 0.62% (Bullet's link damping included); PyBullet's own double pendulum by 0.73%
     /// (`benches/pybullet_reference.py`).
     #[test]
     fn a_passive_double_pendulum_conserves_energy_over_a_short_horizon() {
         let (mut robot, _) = build();
         robot.reset_joint(HINGE, 0.1);
         robot.reset_joint(HINGE2, -0.1);
-        let start = robot.mechanical_energy();
         let scale = 4.2 * 9.8 * 0.6;
-        for _ in 0..15 {
-            robot.step(&[0.0, 0.0, 0.0]).unwrap();
-            let drift = (robot.mechanical_energy() - start).abs();
-            assert!(drift < 0.01 * scale, "energy drifted by {drift} J");
-        }
+        let drift = robot.largest_energy_change(15);
+        assert!(drift < 0.01 * scale, "energy drifted by {drift} J");
     }
 
     #[test]

@@ -182,20 +182,16 @@ mod tests {
         assert!(env.step(&[0.0], &mut obs).is_err(), "stepping after the end is refused");
     }
 
-    /// With no push and no damping, rapier's integrator keeps the cart-pole's energy to
-    /// within 1% of `m g l` of the pole over 20 steps (0.33 s). It drifts by up to 0.62%;
+    /// With no push, the cart-pole's energy stays within 1% of `m g l` of the pole over 20
+    /// steps (0.33 s). It changes by up to 0.68% (Bullet's link damping included);
     /// PyBullet's own cart-pole by 0.55% (`benches/pybullet_reference.py`).
     #[test]
     fn a_passive_cart_pole_conserves_energy_over_a_short_horizon() {
         let mut robot = build();
         robot.reset_joint(HINGE, 0.15);
-        let start = robot.mechanical_energy();
         let scale = 5.0 * 9.8 * 0.3;
-        for _ in 0..20 {
-            robot.step(&[0.0, 0.0]).unwrap();
-            let drift = (robot.mechanical_energy() - start).abs();
-            assert!(drift < 0.01 * scale, "energy drifted by {drift} J");
-        }
+        let drift = robot.largest_energy_change(20);
+        assert!(drift < 0.01 * scale, "energy drifted by {drift} J");
         assert!(robot.joint_state(HINGE).0 > 0.2, "the pole should have moved");
     }
 

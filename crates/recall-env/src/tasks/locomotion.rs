@@ -314,9 +314,43 @@ impl Env for Walker {
     }
 }
 
+/// Return and length of one episode of `action(t)` from `seed` (for the tests and the
+/// `physics_reference` bench; a failing step is a bug there).
+pub fn episode(env: &mut Walker, seed: u64, mut action: impl FnMut(usize) -> Vec<f32>) -> (f64, usize) {
+    let mut obs = vec![0.0f32; env.spec().obs_dim];
+    env.reset(seed, &mut obs).expect("a walker resets");
+    let mut ret = 0.0;
+    for t in 0..env.spec().max_episode_steps {
+        let step = env.step(&action(t), &mut obs).expect("a walker steps");
+        ret += step.reward;
+        if step.done() {
+            return (ret, t + 1);
+        }
+    }
+    unreachable!("the time limit ends every episode")
+}
+
+/// The mean return and length of uniform random actions over `episodes` episodes (seeds
+/// 0, 1, …; the actions from ChaCha8 seed 7).
+pub fn random_return(description: &'static WalkerDescription, episodes: u64) -> (f64, f64) {
+    let act_dim = description.power_coefs.len();
+    let mut env = Walker::new(description, MAX_EPISODE_STEPS);
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let (mut total, mut length) = (0.0, 0.0);
+    for seed in 0..episodes {
+        let actions: Vec<Vec<f32>> =
+            (0..MAX_EPISODE_STEPS).map(|_| (0..act_dim).map(|_| rng.random_range(-1.0..1.0)).collect()).collect();
+        let (ret, steps) = episode(&mut env, seed, |t| actions[t].clone());
+        total += ret;
+        length += steps as f64;
+    }
+    (total / episodes as f64, length / episodes as f64)
+}
+
 /// Checks every walker relies on, run by each task's tests.
 #[cfg(test)]
 pub mod checks {
+    pub use super::random_return;
     use super::*;
 
     pub fn rollout(env: &mut Walker, seed: u64, action: impl Fn(usize) -> Vec<f32>) -> (Vec<u32>, f64, usize) {
@@ -343,8 +377,6 @@ pub mod checks {
         assert_eq!(spec.action_bounds, ActionBounds::symmetric(act_dim, 1.0));
     }
 
-    /// The robot's total mass is PyBullet's for the same task (`getDynamicsInfo` summed
-    /// over the links, as `benches/pybullet_reference.py` prints it), within 0.1%.
     /// The walker tracks as many points as PyBullet has `parts` (`len(robot.parts)` in
     /// pybullet 3.2.7), the floor last.
     pub fn tracks_pybullets_parts(description: &'static WalkerDescription, pybullet: usize) {
@@ -353,6 +385,8 @@ pub mod checks {
         assert!(body.tracked.last().is_some_and(|point| point.body.is_none()), "the floor is tracked");
     }
 
+    /// The robot's total mass is PyBullet's for the same task (`getDynamicsInfo` summed
+    /// over the links, as `benches/pybullet_reference.py` prints it), within 0.1%.
     pub fn total_mass_is_pybullets(description: &'static WalkerDescription, pybullet: f32) {
         let body = (description.build)();
         let mass: f32 = body.parts.iter().map(|&p| body.robot.body(p).mass()).sum();
@@ -420,21 +454,5 @@ pub mod checks {
             assert!((moved - expected).abs() < 1e-4, "progress × dt {moved}, distance × moving share {expected}");
         }
         assert!(forward > 0.5 && backward < -0.5, "progress forward {forward}, backward {backward}");
-    }
-
-    /// The average return of uniform random actions over `episodes` episodes.
-    pub fn random_return(description: &'static WalkerDescription, episodes: u64) -> (f64, f64) {
-        let act_dim = description.power_coefs.len();
-        let mut env = Walker::new(description, MAX_EPISODE_STEPS);
-        let mut rng = ChaCha8Rng::seed_from_u64(7);
-        let (mut total, mut length) = (0.0, 0.0);
-        for seed in 0..episodes {
-            let actions: Vec<Vec<f32>> =
-                (0..MAX_EPISODE_STEPS).map(|_| (0..act_dim).map(|_| rng.random_range(-1.0..1.0)).collect()).collect();
-            let (_, ret, steps) = rollout(&mut env, seed, |t| actions[t].clone());
-            total += ret;
-            length += steps as f64;
-        }
-        (total / episodes as f64, length / episodes as f64)
     }
 }

@@ -16,7 +16,7 @@
 //! physics step a fast or hard-driven light link overshoots by `v · dt` plus
 //! `τ · dt² / I`. PyBullet's limits overshoot too, and more: under full bang-bang torque
 //! its Hopper, Walker2D and HalfCheetah reach 1.13, 1.10 and 1.25 of their half-ranges
-//! (scaled positions, pybullet 3.2.7), ours 1.07, 1.06 and 1.25
+//! (scaled positions, pybullet 3.2.7), ours 1.07, 1.05 and 1.23
 //! (`benches/physics_reference.rs`).
 
 use rapier3d::prelude::nalgebra::Unit;
@@ -335,6 +335,18 @@ impl Robot {
         let potential: f64 =
             self.dynamic_bodies().map(|body| f64::from(body.mass() * GRAVITY * body.center_of_mass().z)).sum();
         self.kinetic_energy() + potential
+    }
+
+    /// The largest change of [`Robot::mechanical_energy`] over `steps` control steps with
+    /// no effort (for the conservation tests and the `physics_reference` bench).
+    pub fn largest_energy_change(&mut self, steps: usize) -> f64 {
+        let (start, idle) = (self.mechanical_energy(), vec![0.0; self.joints.len()]);
+        let mut largest: f64 = 0.0;
+        for _ in 0..steps {
+            self.step(&idle).expect("a passive robot stays finite");
+            largest = largest.max((self.mechanical_energy() - start).abs());
+        }
+        largest
     }
 
     /// Kinetic energy of every dynamic body.
