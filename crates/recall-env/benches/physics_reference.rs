@@ -5,13 +5,15 @@
 //!   −0.1 rad, for 20 or 15 control steps), for 1 to 4 solver iterations, in joules and as
 //!   a share of the energy tests' scale (`m g l` of a pole);
 //! - each walker's total mass;
-//! - the mean return and length of 10 episodes of uniform random actions (seeds 0–9);
+//! - the mean return and length of 10 episodes of uniform random actions (seeds 0–9),
+//!   and each reward term's mean per step over them (electricity with stall, as PyBullet's
+//!   `env.rewards` has it);
 //! - the largest scaled joint position under full bang-bang torque, 300 steps from seed 3;
 //! - how long zero action keeps each walker up (seeds 0–4), and HalfCheetah's return with
 //!   zero action (seeds 0–2).
 
 use recall_env::Env;
-use recall_env::tasks::locomotion::{MAX_EPISODE_STEPS, Walker, WalkerDescription, episode, random_return};
+use recall_env::tasks::locomotion::{MAX_EPISODE_STEPS, Walker, WalkerDescription, episode, random_episodes};
 use recall_env::tasks::physics::Robot;
 use recall_env::tasks::{ant, half_cheetah, hopper, inverted_double_pendulum, inverted_pendulum, walker2d};
 
@@ -87,14 +89,22 @@ fn walkers() {
     for (description, period) in walkers {
         let body = (description.build)();
         let mass: f32 = body.parts.iter().map(|&part| body.robot.body(part).mass()).sum();
-        let (ret, length) = random_return(description, 10);
+        let random = random_episodes(description, 10);
+        let terms = random.terms_per_step;
         let zeros = vec![0.0; description.power_coefs.len()];
         let mut env = Walker::new(description, MAX_EPISODE_STEPS);
         let limp: Vec<usize> = (0..5).map(|seed| episode(&mut env, seed, |_| zeros.clone()).1).collect();
         println!(
-            "{}: total mass {mass:.3} kg; random return {ret:.1}, length {length:.1}; bang-bang largest scaled \
+            "{}: total mass {mass:.3} kg; random return {:.1}, length {:.1}; random reward terms per step: \
+             alive {:.3}, progress {:.3}, electricity {:.3}, joints at limit {:.3}; bang-bang largest scaled \
              joint position {:.3}; zero-action lengths {limp:?}",
             description.name,
+            random.mean_return,
+            random.mean_length,
+            terms.alive,
+            terms.progress,
+            terms.electricity + terms.stall,
+            terms.joints_at_limit,
             bang_bang_overshoot(description, period),
         );
     }

@@ -8,10 +8,14 @@ It prints, per task:
 - the pendulums' largest energy change with no push (the cart at rest at the centre, the
   hinges at 0.15 rad, or 0.1 and -0.1 rad, for 20 or 15 control steps of 0.0165 s);
 - each walker's total mass (`getDynamicsInfo` over its links);
-- the mean return and length of 10 episodes of uniform random actions (seeds 0-9);
+- the mean return and length of 10 episodes of uniform random actions (seeds 0-9), and
+  each term of `env.rewards` (alive, progress, electricity, joints at limit) per step;
+- how many parts `robot.parts` has: the points whose mean is `body_xyz`;
 - the largest scaled joint position under full bang-bang torque, 300 steps from seed 3;
 - how long zero action keeps each walker up (seeds 0-4), and HalfCheetah's return with
   zero action (seeds 0-2);
+- how much of its kinetic energy InvertedPendulum's pole keeps over 30 steps spinning
+  at 5 rad/s in zero gravity, with Bullet's link damping and without;
 - every link's mass, principal moments of inertia and centre of mass in world
   coordinates just after a reset (`getDynamicsInfo`, `getLinkState`): the tasks' inertias
   copy the moments.
@@ -42,7 +46,7 @@ WALKERS = {
 }
 
 
-def mechanical_energy(client, body):
+def mechanical_energy(client, body, gravity=GRAVITY):
     """Kinetic plus potential energy of every link with a mass (the rail has none)."""
     energy = 0.0
     for link in range(client.getNumJoints(body)):
@@ -53,7 +57,7 @@ def mechanical_energy(client, body):
         position, orientation, v, w = state[0], state[1], np.array(state[6]), np.array(state[7])
         rotation = np.array(client.getMatrixFromQuaternion(orientation)).reshape(3, 3)
         world_inertia = rotation @ np.diag(inertia) @ rotation.T
-        energy += 0.5 * mass * v.dot(v) + 0.5 * w.dot(world_inertia @ w) + mass * GRAVITY * position[2]
+        energy += 0.5 * mass * v.dot(v) + 0.5 * w.dot(world_inertia @ w) + mass * gravity * position[2]
     return energy
 
 
@@ -103,8 +107,9 @@ def print_inertias(name, env):
 
 
 def random_episodes(env, episodes=10):
+    """Mean return and length, and the mean per step of `env.rewards`' first four terms."""
     rng = np.random.default_rng(7)
-    returns, lengths = [], []
+    returns, lengths, terms = [], [], np.zeros(4)
     for seed in range(episodes):
         env.seed(seed)
         env.reset()
@@ -112,11 +117,34 @@ def random_episodes(env, episodes=10):
         for length in range(1, 1001):
             _, reward, done, _ = env.step(rng.uniform(-1, 1, env.action_space.shape[0]))
             ret += reward
+            terms += np.array(env.rewards[:4])
             if done:
                 break
         returns.append(ret)
         lengths.append(length)
-    return np.mean(returns), np.mean(lengths)
+    return np.mean(returns), np.mean(lengths), terms / np.sum(lengths)
+
+
+def spin_down(link_damping):
+    """The share of kinetic energy InvertedPendulum keeps from its first step to its 31st,
+    its pole spinning at 5 rad/s in zero gravity; without `link_damping`, with Bullet's
+    link damping set to zero."""
+    env = pendulums.InvertedPendulumBulletEnv()
+    env.reset()
+    client, robot = env._p, env.robot
+    client.setGravity(0, 0, 0)
+    body = robot.slider.bodies[robot.slider.bodyIndex]
+    if not link_damping:
+        client.changeDynamics(body, -1, linearDamping=0, angularDamping=0)
+    robot.slider.reset_current_position(0, 0)
+    robot.j1.reset_current_position(0, 5.0)
+    energies = []
+    for _ in range(31):
+        robot.slider.set_motor_torque(0)
+        robot.j1.set_motor_torque(0)
+        client.stepSimulation()
+        energies.append(mechanical_energy(client, body, gravity=0.0))
+    return energies[30] / energies[0]
 
 
 def bang_bang_overshoot(env, period):
@@ -157,12 +185,18 @@ def main():
         env = env_class()
         env.reset()
         print_inertias(name, env)
+    print(
+        f"InvertedPendulum spinning at 5 rad/s without gravity keeps {spin_down(True):.3f} of its kinetic "
+        f"energy over 30 steps, {spin_down(False):.3f} with the link damping set to zero"
+    )
     for name, (env_class, period) in WALKERS.items():
         env = env_class()
         env.reset()
-        ret, length = random_episodes(env)
+        ret, length, terms = random_episodes(env)
         print(
-            f"{name}: total mass {total_mass(env):.3f} kg; random return {ret:.1f}, length {length:.1f}; "
+            f"{name}: total mass {total_mass(env):.3f} kg; {len(env.robot.parts)} parts; "
+            f"random return {ret:.1f}, length {length:.1f}; random reward terms per step: alive {terms[0]:.3f}, "
+            f"progress {terms[1]:.3f}, electricity {terms[2]:.3f}, joints at limit {terms[3]:.3f}; "
             f"bang-bang largest scaled joint position {bang_bang_overshoot(env, period):.3f}; "
             f"zero-action lengths {[limp_length(env, seed) for seed in range(5)]}"
         )

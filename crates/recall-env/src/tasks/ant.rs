@@ -185,7 +185,8 @@ mod tests {
         // minus electricity, stall and joints-at-limit costs (the ankles sit at their
         // limits), with near-zero progress; measured here ≈ 517 for these 3 episodes.
         // Documented range for the mean of 3 episodes: [-500, 1000].
-        let (ret, length) = checks::random_return(&DESCRIPTION, 3);
+        let random = checks::random_episodes(&DESCRIPTION, 3);
+        let (ret, length) = (random.mean_return, random.mean_length);
         assert!((-500.0..1000.0).contains(&ret), "average random return {ret} over episodes of {length} steps");
     }
 }

@@ -236,7 +236,8 @@ mod tests {
         // returns of −1 474 to −1 106 (mean −1 286 over 10 episodes, pybullet 3.2.7); ours
         // costs more (mean −1 515, `benches/physics_reference.rs`). Documented range for the mean over 5
         // episodes: [−2 000, −500].
-        let (ret, length) = checks::random_return(&DESCRIPTION, 5);
+        let random = checks::random_episodes(&DESCRIPTION, 5);
+        let (ret, length) = (random.mean_return, random.mean_length);
         assert!((-2000.0..-500.0).contains(&ret), "average random return {ret} over episodes of {length} steps");
     }
 }

@@ -131,7 +131,8 @@ mod tests {
         // for 20.5 (`benches/physics_reference.rs`). Most of that return is progress earned
         // by leaning back (see `TrackedPoint`). Documented ranges for the mean of 10
         // episodes: return [5, 40], length [5, 20] steps.
-        let (ret, length) = checks::random_return(&DESCRIPTION, 10);
+        let random = checks::random_episodes(&DESCRIPTION, 10);
+        let (ret, length) = (random.mean_return, random.mean_length);
         assert!((5.0..40.0).contains(&ret), "average random return {ret} over episodes of {length} steps");
         assert!((5.0..20.0).contains(&length), "random episodes last {length} steps on average");
     }

@@ -155,6 +155,44 @@ pub struct Walker {
     positions: Vec<f32>,
     speeds: Vec<f32>,
     contacts: Vec<f32>,
+    /// The terms of the last step's reward.
+    terms: RewardTerms,
+}
+
+/// The terms of a step's reward, as PyBullet's `env.rewards` lists them (its electricity
+/// cost is our `electricity` plus `stall`).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RewardTerms {
+    /// +1 while the walker is up, −1 once it is down.
+    pub alive: f64,
+    /// The potential's change: about the speed toward the target.
+    pub progress: f64,
+    /// `ELECTRICITY_COST` × the mean |action × joint speed|.
+    pub electricity: f64,
+    /// `STALL_TORQUE_COST` × the mean squared action.
+    pub stall: f64,
+    /// `JOINTS_AT_LIMIT_COST` × the joints within 1% of a limit.
+    pub joints_at_limit: f64,
+}
+
+impl RewardTerms {
+    pub fn total(&self) -> f64 {
+        self.alive + self.progress + self.electricity + self.stall + self.joints_at_limit
+    }
+
+    fn divided_by(self, n: f64) -> Self {
+        self.combine(self, |term, _| term / n)
+    }
+
+    fn combine(self, other: Self, f: impl Fn(f64, f64) -> f64) -> Self {
+        Self {
+            alive: f(self.alive, other.alive),
+            progress: f(self.progress, other.progress),
+            electricity: f(self.electricity, other.electricity),
+            stall: f(self.stall, other.stall),
+            joints_at_limit: f(self.joints_at_limit, other.joints_at_limit),
+        }
+    }
 }
 
 /// Where the walker stands.
@@ -192,7 +230,13 @@ impl Walker {
             positions: vec![0.0; joints],
             speeds: vec![0.0; joints],
             contacts: vec![0.0; feet],
+            terms: RewardTerms::default(),
         }
+    }
+
+    /// The terms of the last step's reward.
+    pub fn reward_terms(&self) -> RewardTerms {
+        self.terms
     }
 
     fn place(body: &WalkerBody) -> Placement {
@@ -299,11 +343,14 @@ impl Env for Walker {
             stall_cost += a * a / n;
         }
         let at_limit = self.positions.iter().filter(|p| p.abs() > 0.99).count() as f64;
-        let reward = if alive { 1.0 } else { -1.0 }
-            + progress
-            + ELECTRICITY_COST * effort_cost
-            + STALL_TORQUE_COST * stall_cost
-            + JOINTS_AT_LIMIT_COST * at_limit;
+        self.terms = RewardTerms {
+            alive: if alive { 1.0 } else { -1.0 },
+            progress,
+            electricity: ELECTRICITY_COST * effort_cost,
+            stall: STALL_TORQUE_COST * stall_cost,
+            joints_at_limit: JOINTS_AT_LIMIT_COST * at_limit,
+        };
+        let reward = self.terms.total();
         self.elapsed += 1;
         let terminated = !alive && self.description.ends_when_down;
         let truncated = !terminated && self.elapsed >= self.spec.max_episode_steps;
@@ -330,27 +377,53 @@ pub fn episode(env: &mut Walker, seed: u64, mut action: impl FnMut(usize) -> Vec
     unreachable!("the time limit ends every episode")
 }
 
-/// The mean return and length of uniform random actions over `episodes` episodes (seeds
-/// 0, 1, …; the actions from ChaCha8 seed 7).
-pub fn random_return(description: &'static WalkerDescription, episodes: u64) -> (f64, f64) {
+/// What uniform random actions earn: the means over episodes of the return and length,
+/// and every reward term's mean per step.
+#[derive(Debug, Clone, Copy)]
+pub struct RandomEpisodes {
+    pub mean_return: f64,
+    pub mean_length: f64,
+    pub terms_per_step: RewardTerms,
+}
+
+/// Uniform random actions over `episodes` episodes (seeds 0, 1, …; the actions from
+/// ChaCha8 seed 7).
+pub fn random_episodes(description: &'static WalkerDescription, episodes: u64) -> RandomEpisodes {
     let act_dim = description.power_coefs.len();
     let mut env = Walker::new(description, MAX_EPISODE_STEPS);
+    let mut obs = vec![0.0f32; env.spec().obs_dim];
     let mut rng = ChaCha8Rng::seed_from_u64(7);
-    let (mut total, mut length) = (0.0, 0.0);
+    let (mut total, mut steps) = (0.0, 0usize);
+    let mut terms = RewardTerms::default();
+    let mut action = vec![0.0f32; act_dim];
     for seed in 0..episodes {
-        let actions: Vec<Vec<f32>> =
-            (0..MAX_EPISODE_STEPS).map(|_| (0..act_dim).map(|_| rng.random_range(-1.0..1.0)).collect()).collect();
-        let (ret, steps) = episode(&mut env, seed, |t| actions[t].clone());
+        // Each episode draws a whole time limit of actions, whenever it ends.
+        let actions: Vec<f32> = (0..MAX_EPISODE_STEPS * act_dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+        env.reset(seed, &mut obs).expect("a walker resets");
+        let mut ret = 0.0;
+        for t in 0..MAX_EPISODE_STEPS {
+            action.copy_from_slice(&actions[t * act_dim..(t + 1) * act_dim]);
+            let step = env.step(&action, &mut obs).expect("a walker steps");
+            ret += step.reward;
+            terms = terms.combine(env.reward_terms(), |sum, term| sum + term);
+            steps += 1;
+            if step.done() {
+                break;
+            }
+        }
         total += ret;
-        length += steps as f64;
     }
-    (total / episodes as f64, length / episodes as f64)
+    RandomEpisodes {
+        mean_return: total / episodes as f64,
+        mean_length: steps as f64 / episodes as f64,
+        terms_per_step: terms.divided_by(steps as f64),
+    }
 }
 
 /// Checks every walker relies on, run by each task's tests.
 #[cfg(test)]
 pub mod checks {
-    pub use super::random_return;
+    pub use super::random_episodes;
     use super::*;
 
     pub fn rollout(env: &mut Walker, seed: u64, action: impl Fn(usize) -> Vec<f32>) -> (Vec<u32>, f64, usize) {

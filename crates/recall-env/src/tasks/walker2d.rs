@@ -115,7 +115,8 @@ mod tests {
         // 14.0 on average, for a return of 16.7 (10 episodes, pybullet 3.2.7), ours in 14.7,
         // for 15.4 (`benches/physics_reference.rs`). Documented ranges for the mean of 10
         // episodes: return [5, 40], length [7, 28] steps.
-        let (ret, length) = checks::random_return(&DESCRIPTION, 10);
+        let random = checks::random_episodes(&DESCRIPTION, 10);
+        let (ret, length) = (random.mean_return, random.mean_length);
         assert!((5.0..40.0).contains(&ret), "average random return {ret} over episodes of {length} steps");
         assert!((7.0..28.0).contains(&length), "random episodes last {length} steps on average");
     }

@@ -1,0 +1,311 @@
+"""TD3 on PyBullet's own tasks, to set beside Recall's TD3 on the rapier3d rebuilds: does a
+learning curve that stands still on ours stand still on PyBullet's too (docs/results.md)?
+
+Spinning Up's TD3 with the paper's hyperparameters, as `configs/algos/td3.toml` runs it:
+[256, 256] ReLU MLPs with PyTorch's default initialisation, Adam at 1e-3, batch 100,
+gamma 0.99, polyak 0.995, exploration noise 0.1, target noise 0.2 clipped at 0.5, policy
+delay 2, 10 000 uniform start steps, updates after 1 000 steps, 50 updates every 50 steps,
+the time limit of 1 000 steps bootstrapped. Written in JAX (on PyPI as CPU wheels, where
+torch's wheels are CUDA builds of several GB).
+
+It writes a Spinning Up run directory that `recall plot` and `recall table` read:
+`progress.txt` (returns, lengths, the test episodes' distance as Recall measures it: the
+mean x of the links' centres of mass, from reset to the end) and `config.json`.
+
+    target/pybullet-venv/bin/pip install jax==0.10.2 jaxlib==0.10.2
+    target/pybullet-venv/bin/python crates/recall-env/benches/pybullet_td3.py Hopper \\
+        --steps 200000 --seed 0 --out runs/pybullet/td3-hopper-200k-s0
+"""
+import argparse
+import json
+import pathlib
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from pybullet_reference import WALKERS
+
+HIDDEN = (256, 256)
+LEARNING_RATE = 1e-3
+BATCH = 100
+GAMMA = 0.99
+POLYAK = 0.995
+ACT_NOISE = 0.1
+TARGET_NOISE = 0.2
+NOISE_CLIP = 0.5
+START_STEPS = 10_000
+UPDATE_AFTER = 1_000
+UPDATE_EVERY = 50
+MAX_EPISODE_STEPS = 1_000
+ADAM_BETAS = (0.9, 0.999)
+ADAM_EPS = 1e-8
+
+
+def linear(key, fan_in, fan_out):
+    """torch.nn.Linear's default initialisation: U(-1/sqrt(fan_in), 1/sqrt(fan_in))."""
+    bound = 1.0 / np.sqrt(fan_in)
+    weight_key, bias_key = jax.random.split(key)
+    return {
+        "w": jax.random.uniform(weight_key, (fan_in, fan_out), minval=-bound, maxval=bound),
+        "b": jax.random.uniform(bias_key, (fan_out,), minval=-bound, maxval=bound),
+    }
+
+
+def mlp(key, sizes):
+    keys = jax.random.split(key, len(sizes) - 1)
+    return [linear(k, i, o) for k, i, o in zip(keys, sizes[:-1], sizes[1:])]
+
+
+def forward(layers, x):
+    for layer in layers[:-1]:
+        x = jax.nn.relu(x @ layer["w"] + layer["b"])
+    return x @ layers[-1]["w"] + layers[-1]["b"]
+
+
+def actor(params, obs):
+    return jnp.tanh(forward(params["pi"], obs))
+
+
+def q_values(params, obs, act):
+    x = jnp.concatenate([obs, act], axis=-1)
+    return forward(params["q1"], x)[..., 0], forward(params["q2"], x)[..., 0]
+
+
+def adam(grads, params, moments, step):
+    """torch.optim.Adam's update."""
+    first, second = moments
+    first = jax.tree.map(lambda m, g: ADAM_BETAS[0] * m + (1 - ADAM_BETAS[0]) * g, first, grads)
+    second = jax.tree.map(lambda v, g: ADAM_BETAS[1] * v + (1 - ADAM_BETAS[1]) * g * g, second, grads)
+    scale = LEARNING_RATE * jnp.sqrt(1 - ADAM_BETAS[1] ** step) / (1 - ADAM_BETAS[0] ** step)
+    params = jax.tree.map(
+        lambda p, m, v: p - scale * m / (jnp.sqrt(v) + ADAM_EPS * jnp.sqrt(1 - ADAM_BETAS[1] ** step)),
+        params,
+        first,
+        second,
+    )
+    return params, (first, second)
+
+
+def zeros_like(tree):
+    return jax.tree.map(jnp.zeros_like, tree)
+
+
+def critic_loss(critics, state, batch, key):
+    obs, act, rew, next_obs, done = batch
+    noise = jnp.clip(TARGET_NOISE * jax.random.normal(key, act.shape), -NOISE_CLIP, NOISE_CLIP)
+    next_act = jnp.clip(actor(state["target"], next_obs) + noise, -1.0, 1.0)
+    target_q1, target_q2 = q_values(state["target"], next_obs, next_act)
+    backup = jax.lax.stop_gradient(rew + GAMMA * (1 - done) * jnp.minimum(target_q1, target_q2))
+    q1, q2 = q_values(critics, obs, act)
+    return ((q1 - backup) ** 2).mean() + ((q2 - backup) ** 2).mean(), q1
+
+
+def actor_loss(pi, state, obs):
+    q1, _ = q_values(state["params"], obs, actor({"pi": pi}, obs))
+    return -q1.mean()
+
+
+def critic_step(state, batch, key):
+    critics = {"q1": state["params"]["q1"], "q2": state["params"]["q2"]}
+    (loss, q1), grads = jax.value_and_grad(critic_loss, has_aux=True)(critics, state, batch, key)
+    step = state["q_step"] + 1
+    critics, state["q_moments"] = adam(grads, critics, state["q_moments"], step)
+    state["params"] = {**state["params"], **critics}
+    state["q_step"] = step
+    return state, loss, q1.mean()
+
+
+def actor_step(state, obs):
+    loss, grads = jax.value_and_grad(actor_loss)(state["params"]["pi"], state, obs)
+    step = state["pi_step"] + 1
+    pi, state["pi_moments"] = adam(grads, state["params"]["pi"], state["pi_moments"], step)
+    state["params"] = {**state["params"], "pi": pi}
+    state["pi_step"] = step
+    state["target"] = jax.tree.map(lambda t, p: POLYAK * t + (1 - POLYAK) * p, state["target"], state["params"])
+    return state, loss
+
+
+@jax.jit
+def update_block(state, batches, key):
+    """UPDATE_EVERY updates; the actor and the targets step after every second critic step,
+    from the first on, as Spinning Up's `j % policy_delay == 0`."""
+
+    def pair(state, inputs):
+        first, second, key = inputs
+        first_key, second_key = jax.random.split(key)
+        state, loss_q, q1 = critic_step(state, first, first_key)
+        state, loss_pi = actor_step(state, first[0])
+        state, _, _ = critic_step(state, second, second_key)
+        return state, (loss_q, q1, loss_pi)
+
+    halves = jax.tree.map(lambda x: x.reshape((UPDATE_EVERY // 2, 2) + x.shape[1:]), batches)
+    first = jax.tree.map(lambda x: x[:, 0], halves)
+    second = jax.tree.map(lambda x: x[:, 1], halves)
+    keys = jax.random.split(key, UPDATE_EVERY // 2)
+    state, (loss_q, q1, loss_pi) = jax.lax.scan(pair, state, (first, second, keys))
+    return state, loss_q.mean(), q1.mean(), loss_pi.mean()
+
+
+def numpy_actor(params):
+    layers = [(np.asarray(layer["w"]), np.asarray(layer["b"])) for layer in params["pi"]]
+
+    def act(obs):
+        x = obs
+        for w, b in layers[:-1]:
+            x = np.maximum(x @ w + b, 0.0)
+        w, b = layers[-1]
+        return np.tanh(x @ w + b)
+
+    return act
+
+
+def centre_x(env):
+    """The mean x of the centres of mass of the links that have a mass: Recall's `distance`."""
+    client = env._p
+    xs = []
+    for body in range(client.getNumBodies()):
+        for link in range(-1, client.getNumJoints(body)):
+            if client.getDynamicsInfo(body, link)[0] == 0:
+                continue
+            if link == -1:
+                xs.append(client.getBasePositionAndOrientation(body)[0][0])
+            else:
+                xs.append(client.getLinkState(body, link)[0][0])
+    return float(np.mean(xs))
+
+
+def statistics(name, values):
+    values = np.asarray(values, dtype=np.float64)
+    if values.size == 0:
+        return {f"Average{name}": np.nan, f"Std{name}": np.nan, f"Max{name}": np.nan, f"Min{name}": np.nan}
+    return {
+        f"Average{name}": values.mean(),
+        f"Std{name}": values.std(),
+        f"Max{name}": values.max(),
+        f"Min{name}": values.min(),
+    }
+
+
+def test_episodes(env, act, episodes, seed):
+    returns, lengths, distances = [], [], []
+    for episode in range(episodes):
+        env.seed(seed + episode)
+        obs = env.reset()
+        start = centre_x(env)
+        ret, length, done = 0.0, 0, False
+        while not done and length < MAX_EPISODE_STEPS:
+            obs, reward, done, _ = env.step(act(obs))
+            ret, length = ret + reward, length + 1
+        returns.append(ret)
+        lengths.append(length)
+        distances.append(centre_x(env) - start)
+    return returns, lengths, distances
+
+
+def train(task, steps, seed, steps_per_epoch, test_count, out):
+    env_class = WALKERS[task][0]
+    env, test_env = env_class(), env_class()
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    rng = np.random.default_rng(seed)
+    key = jax.random.PRNGKey(seed)
+    key, pi_key, q1_key, q2_key = jax.random.split(key, 4)
+    params = {
+        "pi": mlp(pi_key, (obs_dim, *HIDDEN, act_dim)),
+        "q1": mlp(q1_key, (obs_dim + act_dim, *HIDDEN, 1)),
+        "q2": mlp(q2_key, (obs_dim + act_dim, *HIDDEN, 1)),
+    }
+    critics = {"q1": params["q1"], "q2": params["q2"]}
+    state = {
+        "params": params,
+        "target": jax.tree.map(jnp.array, params),
+        "q_moments": (zeros_like(critics), zeros_like(critics)),
+        "pi_moments": (zeros_like(params["pi"]), zeros_like(params["pi"])),
+        "q_step": jnp.zeros((), jnp.int32),
+        "pi_step": jnp.zeros((), jnp.int32),
+    }
+    act = numpy_actor(params)
+
+    buffer_obs = np.zeros((steps, obs_dim), np.float32)
+    buffer_act = np.zeros((steps, act_dim), np.float32)
+    buffer_rew = np.zeros(steps, np.float32)
+    buffer_next = np.zeros((steps, obs_dim), np.float32)
+    buffer_done = np.zeros(steps, np.float32)
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(
+        json.dumps({"exp_name": "TD3 (PyBullet)", "task": f"{task}/MDP", "seed": seed, "total_steps": steps}, indent=2)
+    )
+    progress = open(out / "progress.txt", "w")
+    header = None
+    started = time.time()
+    env.seed(seed)
+    obs, ep_ret, ep_len = env.reset(), 0.0, 0
+    episode_returns, episode_lengths, losses = [], [], []
+    for t in range(steps):
+        if t < START_STEPS:
+            action = rng.uniform(-1.0, 1.0, act_dim)
+        else:
+            action = np.clip(act(obs) + ACT_NOISE * rng.standard_normal(act_dim), -1.0, 1.0)
+        next_obs, reward, done, _ = env.step(action)
+        ep_ret, ep_len = ep_ret + reward, ep_len + 1
+        buffer_obs[t], buffer_act[t], buffer_rew[t], buffer_next[t] = obs, action, reward, next_obs
+        buffer_done[t] = float(done and ep_len < MAX_EPISODE_STEPS)
+        obs = next_obs
+        if done or ep_len == MAX_EPISODE_STEPS:
+            episode_returns.append(ep_ret)
+            episode_lengths.append(ep_len)
+            obs, ep_ret, ep_len = env.reset(), 0.0, 0
+        if t + 1 >= UPDATE_AFTER and (t + 1) % UPDATE_EVERY == 0:
+            index = rng.integers(0, t + 1, (UPDATE_EVERY, BATCH))
+            batches = (buffer_obs[index], buffer_act[index], buffer_rew[index], buffer_next[index], buffer_done[index])
+            key, block_key = jax.random.split(key)
+            state, loss_q, q1, loss_pi = update_block(state, batches, block_key)
+            losses.append((float(loss_q), float(q1), float(loss_pi)))
+            act = numpy_actor(state["params"])
+        if (t + 1) % steps_per_epoch == 0:
+            epoch = (t + 1) // steps_per_epoch
+            returns, lengths, distances = test_episodes(test_env, act, test_count, 10_000 * seed + 100 * epoch)
+            loss_q, q1, loss_pi = np.mean(losses, axis=0) if losses else (np.nan, np.nan, np.nan)
+            row = {
+                "Epoch": epoch,
+                **statistics("EpRet", episode_returns),
+                **statistics("TestEpRet", returns),
+                "EpLen": np.mean(episode_lengths) if episode_lengths else np.nan,
+                "TestEpLen": np.mean(lengths),
+                **statistics("TestDistance", distances),
+                "TotalEnvInteracts": t + 1,
+                "AverageQ1Vals": q1,
+                "LossPi": loss_pi,
+                "LossQ": loss_q,
+                "Time": time.time() - started,
+            }
+            if header is None:
+                header = list(row)
+                progress.write("\t".join(header) + "\n")
+            progress.write("\t".join(f"{row[c]:.6f}" for c in header) + "\n")
+            progress.flush()
+            print(
+                f"{task} seed {seed}: epoch {epoch}, {t + 1} steps, test return {np.mean(returns):.1f}, "
+                f"distance {np.mean(distances):.2f} m, {time.time() - started:.0f} s",
+                flush=True,
+            )
+            episode_returns, episode_lengths, losses = [], [], []
+    (out / "done").write_text("")
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("task", choices=sorted(WALKERS))
+    parser.add_argument("--steps", type=int, default=200_000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--steps-per-epoch", type=int, default=4_000)
+    parser.add_argument("--test-episodes", type=int, default=5)
+    parser.add_argument("--out", type=pathlib.Path, required=True)
+    args = parser.parse_args()
+    train(args.task, args.steps, args.seed, args.steps_per_epoch, args.test_episodes, args.out)
+
+
+if __name__ == "__main__":
+    main()
