@@ -25,3 +25,20 @@ bench-env:
         cargo bench -p recall-env --bench env_steps; \
         target/pybullet-venv/bin/python crates/recall-env/benches/pybullet_env_steps.py; \
     done
+
+# The venv the PyBullet reference scripts run in (pybullet_env_steps.py,
+# pybullet_reference.py, pybullet_td3.py).
+pybullet-venv:
+    python3 -m venv target/pybullet-venv
+    target/pybullet-venv/bin/pip install pybullet==3.2.7 gym==0.26.2 numpy jax==0.10.2 jaxlib==0.10.2
+
+# PyBullet's side and Recall's side of the physics figures in docs/results.md.
+physics-reference:
+    target/pybullet-venv/bin/python crates/recall-env/benches/pybullet_reference.py
+    cargo bench -p recall-env --bench physics_reference
+
+# TD3 on PyBullet's own walker, beside Recall's (docs/results.md), e.g.
+# `just pybullet-td3 Hopper 200000 0`.
+pybullet-td3 TASK STEPS SEED:
+    target/pybullet-venv/bin/python crates/recall-env/benches/pybullet_td3.py {{TASK}} --steps {{STEPS}} \
+        --seed {{SEED}} --out runs/pybullet/td3-$(echo {{TASK}} | tr A-Z a-z)-{{STEPS}}-s{{SEED}}

@@ -8,17 +8,23 @@ delay 2, 10 000 uniform start steps, updates after 1 000 steps, 50 updates every
 the time limit of 1 000 steps bootstrapped. Written in JAX (on PyPI as CPU wheels, where
 torch's wheels are CUDA builds of several GB).
 
-It writes a Spinning Up run directory that `recall plot` and `recall table` read:
+It writes a run directory that `recall plot`, `recall table` and `recall eval` read:
 `progress.txt` (returns, lengths, the test episodes' distance as Recall measures it: the
-mean x of the links' centres of mass, from reset to the end) and `config.json`.
+mean x of the links' centres of mass, from reset to the end), `config.json`, and, every
+epoch, `config.toml` with `checkpoints/latest.safetensors`: the networks in Recall's TD3
+checkpoint format, so `recall eval` tests PyBullet's policy on Recall's task.
 
     target/pybullet-venv/bin/pip install jax==0.10.2 jaxlib==0.10.2
     target/pybullet-venv/bin/python crates/recall-env/benches/pybullet_td3.py Hopper \\
         --steps 200000 --seed 0 --out runs/pybullet/td3-hopper-200k-s0
+
+The other way round, `--evaluate <Recall TD3 run directory>` tests the actor of a run's
+`checkpoints/latest.safetensors` on PyBullet's task (10 deterministic episodes, seeds 0-9).
 """
 import argparse
 import json
 import pathlib
+import struct
 import time
 
 import jax
@@ -176,6 +182,96 @@ def centre_x(env):
     return float(np.mean(xs))
 
 
+def torch_layers(layers, prefix):
+    """A JAX MLP as Recall names its layers: `<prefix>.mlp.0`, `.1`, `.out`, each a
+    `weight` of [out, in] and a `bias`."""
+    names = [str(i) for i in range(len(layers) - 1)] + ["out"]
+    tensors = {}
+    for name, layer in zip(names, layers):
+        tensors[f"{prefix}.mlp.{name}.weight"] = np.asarray(layer["w"]).T
+        tensors[f"{prefix}.mlp.{name}.bias"] = np.asarray(layer["b"])
+    return tensors
+
+
+def write_safetensors(path, tensors, metadata):
+    header = {"__metadata__": metadata}
+    offset, blobs = 0, []
+    for name, tensor in tensors.items():
+        blob = np.ascontiguousarray(tensor, dtype="<f4").tobytes()
+        header[name] = {"dtype": "F32", "shape": list(tensor.shape), "data_offsets": [offset, offset + len(blob)]}
+        offset += len(blob)
+        blobs.append(blob)
+    text = json.dumps(header).encode()
+    text += b" " * (-len(text) % 8)
+    path.write_bytes(struct.pack("<Q", len(text)) + text + b"".join(blobs))
+
+
+def read_safetensors(path):
+    data = path.read_bytes()
+    size = struct.unpack("<Q", data[:8])[0]
+    header = json.loads(data[8 : 8 + size])
+    header.pop("__metadata__", None)
+    body = data[8 + size :]
+    return {
+        name: np.frombuffer(body[info["data_offsets"][0] : info["data_offsets"][1]], "<f4").reshape(info["shape"])
+        for name, info in header.items()
+    }
+
+
+def save_checkpoint(out, task, seed, state, updates):
+    """Recall's TD3 checkpoint: the networks, their targets, Adam's moments, and the counts."""
+    networks, optimiser = {}, {}
+    for net in ["pi", "q1", "q2"]:
+        prefix = {"pi": "actor", "q1": "critic1", "q2": "critic2"}[net]
+        networks.update(torch_layers(state["params"][net], prefix))
+        networks.update(torch_layers(state["target"][net], f"target.{prefix}"))
+    first, second = state["pi_moments"]
+    for name, moments in [("exp_avg", first), ("exp_avg_sq", second)]:
+        optimiser.update({f"optim.actor.{name}.{k}": v for k, v in torch_layers(moments, "actor").items()})
+    first, second = state["q_moments"]
+    for name, moments in [("exp_avg", first), ("exp_avg_sq", second)]:
+        for net, prefix in [("q1", "critic1"), ("q2", "critic2")]:
+            optimiser.update({f"optim.critic.{name}.{k}": v for k, v in torch_layers(moments[net], prefix).items()})
+    metadata = {
+        "format": "recall-agent-checkpoint/1",
+        "algo": "td3",
+        "updates": str(updates),
+        "batches": str(updates),
+        "skipped_non_finite": "0",
+        "optim.actor.step": str(int(state["pi_step"])),
+        "optim.critic.step": str(int(state["q_step"])),
+        "update_rng": "0" * 64 + ":0:0",
+    }
+    (out / "checkpoints").mkdir(exist_ok=True)
+    write_safetensors(out / "checkpoints" / "latest.safetensors", {**networks, **optimiser}, metadata)
+    (out / "config.toml").write_text(
+        f'exp_name = "TD3 (PyBullet)"\nseed = {seed}\ntask = "{task}/MDP"\n\n[algo]\nname = "td3"\n'
+    )
+
+
+def evaluate_recall_run(run, episodes=10):
+    """Recall's TD3 actor from `run` on PyBullet's version of its task."""
+    config = (run / "config.toml").read_text()
+    task = next(line.split('"')[1] for line in config.splitlines() if line.startswith("task")).split("/")[0]
+    tensors = read_safetensors(run / "checkpoints" / "latest.safetensors")
+    layers = [
+        (tensors[f"actor.mlp.{name}.weight"].T, tensors[f"actor.mlp.{name}.bias"])
+        for name in ["0", "1", "out"]
+    ]
+
+    def act(obs):
+        x = obs
+        for w, b in layers[:-1]:
+            x = np.maximum(x @ w + b, 0.0)
+        return np.tanh(x @ layers[-1][0] + layers[-1][1])
+
+    returns, lengths, distances = test_episodes(WALKERS[task][0](), act, episodes, 0)
+    print(
+        f"{run} on PyBullet's {task}: return {np.mean(returns):.1f} ± {np.std(returns):.1f}, "
+        f"length {np.mean(lengths):.0f}, distance {np.mean(distances):.2f} m over {episodes} episodes"
+    )
+
+
 def statistics(name, values):
     values = np.asarray(values, dtype=np.float64)
     if values.size == 0:
@@ -292,18 +388,25 @@ def train(task, steps, seed, steps_per_epoch, test_count, out):
                 flush=True,
             )
             episode_returns, episode_lengths, losses = [], [], []
+            save_checkpoint(out, task, seed, state, int(state["q_step"]))
     (out / "done").write_text("")
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("task", choices=sorted(WALKERS))
+    parser.add_argument("task", nargs="?", choices=sorted(WALKERS))
     parser.add_argument("--steps", type=int, default=200_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--steps-per-epoch", type=int, default=4_000)
     parser.add_argument("--test-episodes", type=int, default=5)
-    parser.add_argument("--out", type=pathlib.Path, required=True)
+    parser.add_argument("--out", type=pathlib.Path)
+    parser.add_argument("--evaluate", type=pathlib.Path, metavar="RUN", help="a Recall TD3 run directory")
     args = parser.parse_args()
+    if args.evaluate:
+        evaluate_recall_run(args.evaluate)
+        return
+    if args.task is None or args.out is None:
+        parser.error("training needs a task and --out")
     train(args.task, args.steps, args.seed, args.steps_per_epoch, args.test_episodes, args.out)
 
 
