@@ -20,6 +20,9 @@ checkpoint format, so `recall eval` tests PyBullet's policy on Recall's task.
 
 The other way round, `--evaluate <Recall TD3 run directory>` tests the actor of a run's
 `checkpoints/latest.safetensors` on PyBullet's task (10 deterministic episodes, seeds 0-9).
+`--record <run directory> --out FILE` writes one episode of that actor on PyBullet's task
+(seed 0): the start pose, then each step's action and observation, which
+`cargo bench -p recall-env --bench trajectory_replay -- FILE` replays on Recall's task.
 """
 import argparse
 import json
@@ -249,8 +252,8 @@ def save_checkpoint(out, task, seed, state, updates):
     )
 
 
-def evaluate_recall_run(run, episodes=10):
-    """Recall's TD3 actor from `run` on PyBullet's version of its task."""
+def recall_run_actor(run):
+    """The task and the TD3 actor of a Recall run directory (or of one this script wrote)."""
     config = (run / "config.toml").read_text()
     task = next(line.split('"')[1] for line in config.splitlines() if line.startswith("task")).split("/")[0]
     tensors = read_safetensors(run / "checkpoints" / "latest.safetensors")
@@ -265,6 +268,30 @@ def evaluate_recall_run(run, episodes=10):
             x = np.maximum(x @ w + b, 0.0)
         return np.tanh(x @ layers[-1][0] + layers[-1][1])
 
+    return task, act
+
+
+def record_episode(run, path):
+    """One episode of `run`'s actor on PyBullet's task from seed 0, as trajectory_replay reads it:
+    the task, the joints' start offsets, then `action | observation after it` per step."""
+    task, act = recall_run_actor(run)
+    env = WALKERS[task][0]()
+    env.seed(0)
+    obs = env.reset()
+    lines = [task, " ".join(f"{joint.current_position()[0]:.9g}" for joint in env.robot.ordered_joints)]
+    done, length = False, 0
+    while not done and length < MAX_EPISODE_STEPS:
+        action = act(obs)
+        obs, _, done, _ = env.step(action)
+        length += 1
+        lines.append(" ".join(f"{a:.9g}" for a in action) + " | " + " ".join(f"{o:.9g}" for o in obs))
+    path.write_text("\n".join(lines) + "\n")
+    print(f"{run}'s actor on PyBullet's {task}: {length} steps written to {path}")
+
+
+def evaluate_recall_run(run, episodes=10):
+    """Recall's TD3 actor from `run` on PyBullet's version of its task."""
+    task, act = recall_run_actor(run)
     returns, lengths, distances = test_episodes(WALKERS[task][0](), act, episodes, 0)
     print(
         f"{run} on PyBullet's {task}: return {np.mean(returns):.1f} ± {np.std(returns):.1f}, "
@@ -401,9 +428,15 @@ def main():
     parser.add_argument("--test-episodes", type=int, default=5)
     parser.add_argument("--out", type=pathlib.Path)
     parser.add_argument("--evaluate", type=pathlib.Path, metavar="RUN", help="a Recall TD3 run directory")
+    parser.add_argument("--record", type=pathlib.Path, metavar="RUN", help="a run directory; needs --out FILE")
     args = parser.parse_args()
     if args.evaluate:
         evaluate_recall_run(args.evaluate)
+        return
+    if args.record:
+        if args.out is None:
+            parser.error("--record needs --out FILE")
+        record_episode(args.record, args.out)
         return
     if args.task is None or args.out is None:
         parser.error("training needs a task and --out")

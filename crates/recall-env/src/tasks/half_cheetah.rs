@@ -151,7 +151,7 @@ pub fn build() -> WalkerBody {
         &[capsule([-0.5, 0.0, 0.0], [0.5, 0.0, 0.0], RADIUS), geom(&HEAD)],
         TORSO_INERTIA,
     );
-    robot.add_planar_root(torso.body);
+    robot.add_planar_root(torso.body, TORSO);
     let mut parts: Vec<BodyPart> = Vec::with_capacity(6);
     // PyBullet's parts: the planar root's pivot is the torso's centre.
     let mut tracked = TrackedPoint::planar_root(&robot, torso.body, TORSO).to_vec();

@@ -38,7 +38,7 @@ pub fn build() -> WalkerBody {
     let thigh = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0, 0.0, 1.05], [0.0, 0.0, 0.6], 0.05)], THIGH_INERTIA);
     let leg = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0, 0.0, 0.6], [0.0, 0.0, 0.1], 0.04)], LEG_INERTIA);
     let foot = robot.add_body([0.0; 3], 1000.0, &[capsule([-0.13, 0.0, 0.1], [0.26, 0.0, 0.1], 0.06)], FOOT_INERTIA);
-    robot.add_planar_root(torso.body);
+    robot.add_planar_root(torso.body, [0.0; 3]);
     robot.add_joint(JointKind::Hinge, torso.body, thigh.body, [0.0, 0.0, 1.05], AXIS, Some(THIGH_LIMITS));
     robot.add_joint(JointKind::Hinge, thigh.body, leg.body, [0.0, 0.0, 0.6], AXIS, Some(THIGH_LIMITS));
     robot.add_joint(JointKind::Hinge, leg.body, foot.body, [0.0, 0.0, 0.1], AXIS, Some(FOOT_LIMITS));
@@ -68,6 +68,7 @@ mod tests {
     use super::super::locomotion::checks;
     use super::*;
     use crate::env::Env;
+    use rapier3d::prelude::Vector;
 
     #[test]
     fn it_tracks_pybullets_parts() {
@@ -117,6 +118,62 @@ mod tests {
         // PyBullet's hopper reaches 1.13 in scaled position under this policy; ours 1.07
         // (`benches/physics_reference.rs` prints both).
         checks::limits_hold(&DESCRIPTION, 0.13, |t| vec![if (t / 20) % 2 == 0 { 1.0 } else { -1.0 }; 3]);
+    }
+
+    /// Hopper from its zero pose, with `efforts` (N·m) on the joints for `steps` control
+    /// steps; gravity off if `weightless`.
+    fn pushed(efforts: [f32; 3], steps: usize, weightless: bool) -> WalkerBody {
+        let mut body = build();
+        if weightless {
+            body.robot.world.gravity = Vector::ZERO;
+        }
+        for _ in 0..steps {
+            body.robot.step(&efforts).unwrap();
+        }
+        body
+    }
+
+    #[test]
+    fn a_joint_pushed_into_its_limit_stays_there() {
+        // The leg starts straight, at its upper limit of 0, and full torque pushes it
+        // further. PyBullet's stays at 0 with no speed (pybullet_td3.py's trajectories). A
+        // limit that only acts once passed let it through by 0.012 rad within a step and
+        // kicked it back at 2.9 rad/s.
+        for steps in 1..=3 {
+            let (position, speed) = pushed([0.0, 75.0, 0.0], steps, false).robot.joint_state(1);
+            assert!(position.abs() < 1e-3 && speed.abs() < 0.05, "step {steps}: leg at {position} rad, {speed} rad/s");
+        }
+    }
+
+    #[test]
+    fn a_falling_hopper_reports_the_speed_it_has_after_the_step() {
+        // In the air for the first steps, the torso falls at g t, as PyBullet's observes
+        // (0.3 × 0.162 m/s after one step). rapier leaves the bodies' velocities one
+        // sub-step behind unless refreshed: 0.121 m/s.
+        let body = pushed([0.0; 3], 1, false);
+        let fall = -body.robot.body(body.torso).linvel().z;
+        let expected = 9.8 * CONTROL_DT;
+        assert!((fall - expected).abs() < 0.01 * expected, "falling at {fall} m/s after one step, g t = {expected}");
+    }
+
+    #[test]
+    fn a_turning_torso_drifts_toward_its_pivot_as_pybullets() {
+        // Without gravity or contact, full thigh torque the other way turns the torso, and
+        // the centre of mass should stay put. PyBullet's planar root pivots 1.25 m below
+        // the torso and integrates the joint coordinates, so its centre of mass sinks by
+        // 0.6, 5.1, 17.2 and 36.8 mm over the first four steps (pybullet 3.2.7). Ours pivots
+        // at the same place and sinks 42 mm; pivoting at the torso's centre, it rose 0.3 mm.
+        let centre_z = |body: &WalkerBody| {
+            let (mass, moment) = body
+                .parts
+                .iter()
+                .map(|&part| body.robot.body(part))
+                .fold((0.0, 0.0), |(m, mz), b| (m + b.mass(), mz + b.mass() * b.center_of_mass().z));
+            moment / mass
+        };
+        let start = centre_z(&pushed([0.0; 3], 0, true));
+        let sunk = start - centre_z(&pushed([-75.0, 0.0, 0.0], 4, true));
+        assert!((0.025..0.05).contains(&sunk), "the centre of mass sank {sunk} m in four steps; PyBullet's 0.0368");
     }
 
     #[test]

@@ -239,6 +239,29 @@ impl Walker {
         self.terms
     }
 
+    /// Starts an episode with each joint moved by `offsets` (rad) from the model's pose, at
+    /// rest, as PyBullet's reset does with offsets drawn from ±0.1 (`reset` draws them from
+    /// its seed). A joint is kept inside its limits: PyBullet may start one past a limit,
+    /// but rapier's limit constraint would then kick it back at tens of rad/s. Panics
+    /// unless `offsets` has one entry per joint.
+    pub fn reset_to_pose(&mut self, offsets: &[f32], obs: &mut [f32]) -> Result<(), EnvError> {
+        assert_eq!(offsets.len(), self.spec.act_dim, "one offset per joint");
+        check_sizes(&self.spec, None, obs)?;
+        let mut body = (self.description.build)();
+        for (i, offset) in offsets.iter().enumerate() {
+            let (position, _) = body.robot.joint_state(i);
+            let [low, high] = body.robot.joints[i].limits.expect("walker joints are limited");
+            body.robot.reset_joint(i, (position + offset).clamp(low, high));
+        }
+        self.initial_z = body.robot.body(body.torso).center_of_mass().z;
+        self.body = Some(body);
+        let at = self.observe(obs);
+        self.potential = Self::potential(&at);
+        self.initial_x = at.centre_x;
+        self.elapsed = 0;
+        Ok(())
+    }
+
     fn place(body: &WalkerBody) -> Placement {
         let tracked = body.tracked.iter().map(|point| point.position(&body.robot)).sum::<Vector>();
         let centres = body.parts.iter().map(|&part| body.robot.body(part).center_of_mass().x).sum::<f32>();
@@ -294,24 +317,9 @@ impl Env for Walker {
     }
 
     fn reset(&mut self, seed: u64, obs: &mut [f32]) -> Result<(), EnvError> {
-        check_sizes(&self.spec, None, obs)?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let mut body = (self.description.build)();
-        for i in 0..body.robot.joints.len() {
-            let (position, _) = body.robot.joint_state(i);
-            let [low, high] = body.robot.joints[i].limits.expect("walker joints are limited");
-            // PyBullet may start a joint past its limit; rapier's limit constraint would
-            // then kick it back at tens of rad/s, so the perturbed pose is kept inside.
-            let perturbed = position + rng.random_range(-0.1..0.1);
-            body.robot.reset_joint(i, perturbed.clamp(low, high));
-        }
-        self.initial_z = body.robot.body(body.torso).center_of_mass().z;
-        self.body = Some(body);
-        let at = self.observe(obs);
-        self.potential = Self::potential(&at);
-        self.initial_x = at.centre_x;
-        self.elapsed = 0;
-        Ok(())
+        let offsets: Vec<f32> = (0..self.spec.act_dim).map(|_| rng.random_range(-0.1..0.1)).collect();
+        self.reset_to_pose(&offsets, obs)
     }
 
     fn step(&mut self, action: &[f32], obs: &mut [f32]) -> Result<Step, EnvError> {

@@ -213,16 +213,19 @@ impl Robot {
         joint
     }
 
-    /// Frees `torso` in the x-z plane (slide x, slide z, hinge y) relative to a fixed
-    /// anchor, like the `ignore*` root joints of PyBullet's planar walkers. The pivot is
-    /// the torso's centre of mass; for a free planar body that choice does not change the
-    /// motion.
-    pub fn add_planar_root(&mut self, torso: RigidBodyHandle) {
+    /// Frees `torso` in the x-z plane (slide x, slide z, hinge y about `pivot`, world
+    /// coordinates) relative to a fixed anchor, like the `ignore*` root joints of
+    /// PyBullet's planar walkers. In continuous time the pivot does not change the motion,
+    /// but a step integrates the joint coordinates: a torso turning at ω about a pivot r
+    /// away from its centre of mass drifts toward the pivot by about r ω² h² a sub-step.
+    /// PyBullet's Hopper and Walker2D pivot at the origin, 1.25 m below the torso, and so
+    /// drift; ours pivot where theirs do, so they drift alike.
+    pub fn add_planar_root(&mut self, torso: RigidBodyHandle, pivot: [f32; 3]) {
         let anchor = self.add_anchor();
-        let centre = self.world.bodies[torso].center_of_mass();
+        let pivot = Vector::from(pivot);
         let root = GenericJointBuilder::new(JointAxesMask::LIN_Y | JointAxesMask::ANG_X | JointAxesMask::ANG_Z)
-            .local_anchor1(centre)
-            .local_anchor2(centre - self.world.bodies[torso].translation())
+            .local_anchor1(pivot)
+            .local_anchor2(pivot - self.world.bodies[torso].translation())
             .contacts_enabled(false);
         self.world.multibody_joints.insert(anchor, torso, root, true).expect("the root joint");
     }
@@ -265,8 +268,17 @@ impl Robot {
             if !self.world.quarantine().is_empty() {
                 return Err("body state");
             }
+            self.refresh_link_velocities();
         }
         Ok(())
+    }
+
+    /// Gives the links' bodies the velocities the step ended with (rapier leaves them one
+    /// velocity update behind), for the link damping and the observation.
+    fn refresh_link_velocities(&mut self) {
+        let handle = self.joints.first().expect("a robot with joints").handle;
+        let (multibody, _) = self.world.multibody_joints.get_mut(handle).expect("joint in the world");
+        multibody.update_velocities(&mut self.world.bodies);
     }
 
     /// Sets every link's force and torque for the next physics step: its damping, then

@@ -34,7 +34,7 @@ pub fn build() -> WalkerBody {
     let mut robot = Robot::new(CONTROL_DT, SUB_STEPS, SOLVER_ITERATIONS);
     robot.add_ground();
     let torso = robot.add_body([0.0; 3], 1000.0, &[capsule([0.0, 0.0, 1.45], [0.0, 0.0, 1.05], 0.05)], TORSO_INERTIA);
-    robot.add_planar_root(torso.body);
+    robot.add_planar_root(torso.body, [0.0; 3]);
     let mut parts = vec![torso.body];
     // PyBullet's parts: the planar root's pivot is at the origin, 1.25 m below the torso.
     let mut tracked = TrackedPoint::planar_root(&robot, torso.body, [0.0; 3]).to_vec();
