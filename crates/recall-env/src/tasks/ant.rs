@@ -146,17 +146,15 @@ mod tests {
     }
 
     #[test]
-    fn with_zero_torque_the_ant_settles_on_its_legs() {
-        // The limp ant drops 0.4 m onto its feet, the ankles stop at their 30° limits and
-        // the torso comes to rest about 0.36 m up, above the 0.26 m of the alive rule:
-        // only the time limit ends the episode.
-        let mut env = ant(500);
-        let (trace, _, steps) = checks::rollout(&mut env, 0, |_| vec![0.0; 8]);
-        assert_eq!(steps, 500, "a resting ant must not terminate");
-        let last = &trace[trace.len() - 28..];
-        let z = f32::from_bits(last[0]) + TORSO_Z;
-        assert!((0.3..0.45).contains(&z), "resting torso height {z}");
-        assert!(last[24..].iter().all(|&c| f32::from_bits(c) == 1.0), "all four feet on the ground");
+    fn with_zero_torque_the_ant_collapses_as_pybullets() {
+        // The ankles start at 0°, past their 30°–100° range (the build pose), and stay
+        // there: nothing pushes a joint back from that far past a limit, in PyBullet or here.
+        // So the limp ant sinks onto its torso, below the 0.26 m of the alive rule, and the
+        // episode ends: after 20 steps for seeds 0–4 in PyBullet (pybullet_reference.py).
+        for seed in 0..5 {
+            let (_, _, steps) = checks::rollout(&mut ant(1000), seed, |_| vec![0.0; 8]);
+            assert!((15..=30).contains(&steps), "seed {seed}: the limp ant lasted {steps} steps, PyBullet's 20");
+        }
     }
 
     #[test]
@@ -169,8 +167,9 @@ mod tests {
 
     #[test]
     fn joint_limits_hold_under_full_torque() {
-        // Ours reach 1.23 in scaled position; PyBullet's ant starts its ankles outside their
-        // limits (1.93), which says nothing about how hard they are. Tolerance 0.25.
+        // The ankles start past their limits, at about 1.8 in scaled position, and are pushed
+        // a little further, to 1.93 in PyBullet and 1.92 here; every joint stays within 0.25
+        // of its limit or of where it started.
         checks::limits_hold(&DESCRIPTION, 0.25, |t| vec![if (t / 10) % 2 == 0 { 1.0 } else { -1.0 }; 8]);
     }
 

@@ -5,7 +5,8 @@
 //! the file's `settotalmass="14"`) except the two feet, whose `<inertial mass="10"/>` it
 //! keeps, 38.19 kg in all; the front leg's ranges are that file's (fthigh −1.5..0.8, fshin
 //! −1.2..1.1, ffoot −3.1..−0.3), not MuJoCo's. The front foot's range excludes its build
-//! pose, so reset starts it at −0.3 (see [`super::locomotion`]). Inertias are PyBullet's:
+//! pose, so, as in PyBullet, it starts about 0.3 rad past its upper limit and stays there
+//! until pushed back in. Inertias are PyBullet's:
 //! its importer puts each body's mass at the body's origin (the joint; the torso's at its
 //! centre), not at the capsule, and takes the moments from a bounding box. Torque = 0.9 × coefficient × a with
 //! PyBullet's coefficients 120, 90, 60, 140, 60, 30 (bthigh, bshin, bfoot, fthigh, fshin,
@@ -184,6 +185,11 @@ mod tests {
     use super::*;
 
     #[test]
+    fn contacts_are_observed_a_step_late_as_pybullets() {
+        checks::contacts_are_observed_a_step_late(&DESCRIPTION);
+    }
+
+    #[test]
     fn sizes_bounds_and_velocity_entries_match_pybullet() {
         checks::sizes(&DESCRIPTION, 26, 6);
     }
@@ -220,7 +226,7 @@ mod tests {
 
     #[test]
     fn joint_limits_hold_under_full_torque() {
-        // PyBullet's cheetah reaches 1.25 in scaled position under this policy; ours 1.23
+        // PyBullet's cheetah reaches 1.25 in scaled position under this policy; ours 1.19
         // (`benches/physics_reference.rs` prints both).
         checks::limits_hold(&DESCRIPTION, 0.3, |t| vec![if (t / 10) % 2 == 0 { 1.0 } else { -1.0 }; 6]);
     }

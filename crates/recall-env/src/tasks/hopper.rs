@@ -100,6 +100,11 @@ mod tests {
     }
 
     #[test]
+    fn contacts_are_observed_a_step_late_as_pybullets() {
+        checks::contacts_are_observed_a_step_late(&DESCRIPTION);
+    }
+
+    #[test]
     fn the_foot_lands_and_the_contact_is_observed() {
         let mut env = hopper(1000);
         let mut obs = [0.0f32; 15];
@@ -115,9 +120,10 @@ mod tests {
 
     #[test]
     fn joint_limits_hold_under_full_torque() {
-        // PyBullet's hopper reaches 1.13 in scaled position under this policy; ours 1.07
-        // (`benches/physics_reference.rs` prints both).
-        checks::limits_hold(&DESCRIPTION, 0.13, |t| vec![if (t / 20) % 2 == 0 { 1.0 } else { -1.0 }; 3]);
+        // PyBullet's hopper reaches 1.13 in scaled position under this policy; ours 1.30
+        // (`benches/physics_reference.rs` prints both): the same limit rule (see
+        // `vendor/README.md`), but one solver iteration a sub-step where PyBullet runs 5.
+        checks::limits_hold(&DESCRIPTION, 0.35, |t| vec![if (t / 20) % 2 == 0 { 1.0 } else { -1.0 }; 3]);
     }
 
     /// Hopper from its zero pose, with `efforts` (N·m) on the joints for `steps` control

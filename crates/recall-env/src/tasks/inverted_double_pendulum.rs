@@ -21,9 +21,10 @@ use crate::env::{ActionBounds, Env, EnvError, Step, TaskSpec, check_sizes};
 
 pub const MAX_EPISODE_STEPS: usize = 1000;
 pub const CONTROL_DT: f32 = 0.0165;
-/// Solver iterations (rapier's sub-steps) per physics step: three keep the energy error
-/// near PyBullet's own (docs/benchmarks.md) and the step 5× faster than PyBullet's.
-pub const SOLVER_ITERATIONS: usize = 3;
+/// Solver iterations (rapier's sub-steps) per physics step: with the bodies' velocities
+/// read after the step, one keeps the energy error nearest PyBullet's own (within 30%;
+/// `benches/physics_reference.rs`, docs/results.md).
+pub const SOLVER_ITERATIONS: usize = 1;
 /// Newtons per unit action (PyBullet's `set_motor_torque(200 * a)` on the slider).
 pub const FORCE: f32 = 200.0;
 pub const ALIVE_BONUS: f64 = 10.0;
@@ -205,7 +206,7 @@ mod tests {
     }
 
     /// With no push, energy stays within 1% of `m g l` of a pole over 15 steps. It changes
-    /// by up to 0.62% (Bullet's link damping included); PyBullet's own double pendulum by 0.73%
+    /// by up to 0.60% (Bullet's link damping included); PyBullet's own double pendulum by 0.73%
     /// (`benches/pybullet_reference.py`).
     #[test]
     fn a_passive_double_pendulum_conserves_energy_over_a_short_horizon() {

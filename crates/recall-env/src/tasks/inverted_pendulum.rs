@@ -18,9 +18,10 @@ use crate::env::{ActionBounds, Env, EnvError, Step, TaskSpec, check_sizes};
 
 pub const MAX_EPISODE_STEPS: usize = 1000;
 pub const CONTROL_DT: f32 = 0.0165;
-/// Solver iterations (rapier's sub-steps) per physics step: three keep the energy error
-/// near PyBullet's own (docs/benchmarks.md) and the step 5× faster than PyBullet's.
-pub const SOLVER_ITERATIONS: usize = 3;
+/// Solver iterations (rapier's sub-steps) per physics step: with the bodies' velocities
+/// read after the step, one keeps the energy error nearest PyBullet's own (within 30%;
+/// `benches/physics_reference.rs`, docs/results.md).
+pub const SOLVER_ITERATIONS: usize = 1;
 /// Newtons per unit action (PyBullet's `set_motor_torque(100 * a)` on the slider).
 pub const FORCE: f32 = 100.0;
 /// The episode ends once `|θ|` exceeds this.
@@ -183,7 +184,7 @@ mod tests {
     }
 
     /// With no push, the cart-pole's energy stays within 1% of `m g l` of the pole over 20
-    /// steps (0.33 s). It changes by up to 0.68% (Bullet's link damping included);
+    /// steps (0.33 s). It changes by up to 0.71% (Bullet's link damping included);
     /// PyBullet's own cart-pole by 0.55% (`benches/pybullet_reference.py`).
     #[test]
     fn a_passive_cart_pole_conserves_energy_over_a_short_horizon() {

@@ -10,7 +10,11 @@
 //! | 3, 4, 5 | 0.3 × torso velocity, rotated by −yaw (the velocity entries) |
 //! | 6, 7 | roll and pitch of the torso |
 //! | 8 .. 8 + 2n | per joint: position scaled to ±1 between its limits, 0.1 × joint speed |
-//! | then | 1.0 per watched part touching the ground, else 0.0 |
+//! | then | 1.0 per watched part touching the ground after the step before, else 0.0 |
+//!
+//! PyBullet reads the contacts after it has observed and judged a step, so the
+//! observation's contacts, and HalfCheetah's alive bonus that reads them, are one step
+//! old (none at reset); ours are too.
 //!
 //! Reward per step: alive bonus (+1 while the walker's posture rule holds, else −1),
 //! progress (the change of the potential `−distance to target / control dt`, the distance
@@ -25,8 +29,8 @@
 //! links' centres of mass), which the return alone does not show: standing still for
 //! 1 000 steps earns about as much alive bonus as walking.
 //!
-//! Reset perturbs every joint uniformly by ±0.1 from its build pose, kept within the
-//! joint's limits.
+//! Reset perturbs every joint uniformly by ±0.1 from its build pose, which may leave it
+//! past a limit, as in PyBullet.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -241,20 +245,21 @@ impl Walker {
 
     /// Starts an episode with each joint moved by `offsets` (rad) from the model's pose, at
     /// rest, as PyBullet's reset does with offsets drawn from ±0.1 (`reset` draws them from
-    /// its seed). A joint is kept inside its limits: PyBullet may start one past a limit,
-    /// but rapier's limit constraint would then kick it back at tens of rad/s. Panics
-    /// unless `offsets` has one entry per joint.
+    /// its seed). As in PyBullet, a joint may start past a limit (HalfCheetah's front
+    /// foot, whose range excludes its build pose, and Ant's ankles); it stays there until
+    /// pushed back in (see `vendor/README.md`). Panics unless `offsets` has one entry per
+    /// joint.
     pub fn reset_to_pose(&mut self, offsets: &[f32], obs: &mut [f32]) -> Result<(), EnvError> {
         assert_eq!(offsets.len(), self.spec.act_dim, "one offset per joint");
         check_sizes(&self.spec, None, obs)?;
         let mut body = (self.description.build)();
         for (i, offset) in offsets.iter().enumerate() {
             let (position, _) = body.robot.joint_state(i);
-            let [low, high] = body.robot.joints[i].limits.expect("walker joints are limited");
-            body.robot.reset_joint(i, (position + offset).clamp(low, high));
+            body.robot.reset_joint(i, position + offset);
         }
         self.initial_z = body.robot.body(body.torso).center_of_mass().z;
         self.body = Some(body);
+        self.contacts.fill(0.0);
         let at = self.observe(obs);
         self.potential = Self::potential(&at);
         self.initial_x = at.centre_x;
@@ -281,7 +286,17 @@ impl Walker {
         -f64::from((TARGET_X - at.x).hypot(at.y)) / f64::from(CONTROL_DT)
     }
 
-    /// Reads joints and contacts into the task's buffers and writes the observation.
+    /// Reads the feet's ground contacts into `contacts`. As PyBullet's `step` does this
+    /// after it has observed and judged the pose, the observation and `alive` of a step
+    /// see the contacts of the step before (none at reset).
+    fn read_contacts(&mut self) {
+        let body = self.body.as_ref().expect("contacts read during an episode");
+        for (contact, &foot) in self.contacts.iter_mut().zip(&body.feet) {
+            *contact = if body.robot.touches_ground(foot) { 1.0 } else { 0.0 };
+        }
+    }
+
+    /// Reads the joints into the task's buffers and writes the observation.
     fn observe(&mut self, obs: &mut [f32]) -> Placement {
         let body = self.body.as_ref().expect("observed during an episode");
         let at = Self::place(body);
@@ -299,9 +314,6 @@ impl Walker {
             self.speeds[i] = 0.1 * speed;
             obs[8 + 2 * i] = self.positions[i];
             obs[9 + 2 * i] = self.speeds[i];
-        }
-        for (contact, &foot) in self.contacts.iter_mut().zip(&body.feet) {
-            *contact = if body.robot.touches_ground(foot) { 1.0 } else { 0.0 };
         }
         obs[8 + 2 * self.positions.len()..].copy_from_slice(&self.contacts);
         for o in obs.iter_mut() {
@@ -340,6 +352,7 @@ impl Env for Walker {
             }
         };
         let alive = (self.description.alive)(&Posture { z: at.z, pitch: at.rpy[1], contacts: &self.contacts });
+        self.read_contacts();
         let potential = Self::potential(&at);
         let progress = potential - self.potential;
         self.potential = potential;
@@ -434,6 +447,28 @@ pub mod checks {
     pub use super::random_episodes;
     use super::*;
 
+    /// The observed contacts are those read after the step before, as PyBullet's.
+    pub fn contacts_are_observed_a_step_late(description: &'static WalkerDescription) {
+        let mut env = Walker::new(description, MAX_EPISODE_STEPS);
+        let mut obs = vec![0.0f32; env.spec().obs_dim];
+        env.reset(0, &mut obs).unwrap();
+        let feet = env.contacts.len();
+        let contacts = env.spec().obs_dim - feet..;
+        assert!(obs[contacts.clone()].iter().all(|&c| c == 0.0), "no contact is observed at reset");
+        let mut before = vec![0.0; feet];
+        let mut touched = false;
+        for t in 0..60 {
+            let step = env.step(&vec![0.0; env.spec().act_dim], &mut obs).unwrap();
+            assert_eq!(obs[contacts.clone()], before[..], "step {t}: the observation shows the step before's contacts");
+            before.copy_from_slice(&env.contacts);
+            touched |= before.contains(&1.0);
+            if step.done() {
+                break;
+            }
+        }
+        assert!(touched, "the walker touches the ground within 60 steps");
+    }
+
     pub fn rollout(env: &mut Walker, seed: u64, action: impl Fn(usize) -> Vec<f32>) -> (Vec<u32>, f64, usize) {
         let mut obs = vec![0.0f32; env.spec().obs_dim];
         env.reset(seed, &mut obs).unwrap();
@@ -489,32 +524,35 @@ pub mod checks {
     }
 
     /// Runs 300 steps of `policy` (resetting whenever an episode ends) and asserts the
-    /// joints stayed within their limits (up to `slack` past them in scaled position, at
-    /// most what PyBullet's own limits allow under the same policy) and the observation's
-    /// invariants held.
+    /// joints stayed within their limits, up to `slack` past them in scaled position (a
+    /// joint that reset left past a limit: up to `slack` past where it started), and the
+    /// observation's invariants held.
     pub fn limits_hold(description: &'static WalkerDescription, slack: f32, policy: impl Fn(usize) -> Vec<f32>) {
         let mut env = Walker::new(description, MAX_EPISODE_STEPS);
         let mut obs = vec![0.0f32; env.spec().obs_dim];
         env.reset(3, &mut obs).unwrap();
+        let bounds = |env: &Walker| env.positions.iter().map(|p| p.abs().max(1.0) + slack).collect::<Vec<_>>();
+        let mut bound = bounds(&env);
         for t in 0..300 {
             let step = env.step(&policy(t), &mut obs).unwrap();
-            for (i, p) in env.positions.iter().enumerate() {
-                assert!(p.abs() <= 1.0 + slack, "joint {i} at {p} (scaled), beyond its limit at step {t}");
+            for (i, (p, b)) in env.positions.iter().zip(&bound).enumerate() {
+                assert!(p.abs() <= *b, "joint {i} at {p} (scaled), beyond {b} at step {t}");
             }
             assert!(obs.iter().all(|o| o.abs() <= 5.0));
             assert!((obs[1].powi(2) + obs[2].powi(2) - 1.0).abs() < 1e-3, "heading is a sin/cos pair");
             if step.done() {
                 env.reset(t as u64, &mut obs).unwrap();
+                bound = bounds(&env);
             }
         }
     }
 
     /// The progress reward and the reported distance of one zero-torque step after
-    /// shoving the robot along x at `speed` m/s (negative: backwards).
+    /// shoving the robot along x at `speed` m/s (negative: backwards), from its build pose.
     pub fn progress_after_shove(description: &'static WalkerDescription, speed: f32) -> (f64, f32) {
         let mut env = Walker::new(description, MAX_EPISODE_STEPS);
         let mut obs = vec![0.0f32; env.spec().obs_dim];
-        env.reset(0, &mut obs).unwrap();
+        env.reset_to_pose(&vec![0.0; env.spec().act_dim], &mut obs).unwrap();
         env.body.as_mut().expect("running").robot.shove(speed);
         let start = env.potential;
         let step = env.step(&vec![0.0; description.power_coefs.len()], &mut obs).unwrap();
