@@ -105,6 +105,21 @@ mod tests {
     }
 
     #[test]
+    fn the_foot_touches_the_ground_within_pybullets_reach() {
+        // PyBullet counts a contact within the foot's contact breaking threshold: held
+        // still at 6 mm above the ground it touches, at 7 mm it does not (pybullet 3.2.7;
+        // 0.02 × the foot's motion disc of 0.327 m = 6.5 mm). rapier's own contacts reach
+        // 20 mm.
+        for (gap, touches) in [(0.005, true), (0.006, true), (0.007, false), (0.015, false)] {
+            let mut body = build();
+            body.robot.world.gravity = Vector::ZERO;
+            body.robot.lower_root(0.04 - gap);
+            body.robot.step(&[0.0; 3]).unwrap();
+            assert_eq!(body.robot.touches_ground(body.feet[0]), touches, "foot {gap} m above the ground");
+        }
+    }
+
+    #[test]
     fn the_foot_lands_and_the_contact_is_observed() {
         let mut env = hopper(1000);
         let mut obs = [0.0f32; 15];

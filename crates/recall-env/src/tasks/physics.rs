@@ -40,6 +40,14 @@ const GROUND: Group = Group::GROUP_2;
 /// Bullet multiplies the two.
 const FRICTION: f32 = 0.8;
 
+/// Bullet's collision margin around a link's geoms (m), which grows the box its inertia
+/// and its contact reach are taken from.
+const BULLET_MARGIN: f32 = 0.04;
+/// Bullet's `gContactBreakingThreshold`: a link touches another within this share of
+/// its "angular motion disc" (the radius of the sphere around its box, grown by the
+/// margin, plus the box centre's distance from the centre of mass).
+const BULLET_CONTACT_FACTOR: f32 = 0.02;
+
 /// How a body's mass is spread, as PyBullet's MJCF importer spreads it (`getDynamicsInfo`),
 /// which is not how the geometry spreads it: Bullet takes each link's moments of inertia
 /// from the box around its geoms (grown by its 0.04 m collision margin around `fromto`
@@ -92,6 +100,8 @@ pub struct Robot {
     pub joints: Vec<Joint>,
     /// Every dynamic body, for the link damping.
     links: Vec<Link>,
+    /// Each collider's contact reach (m): see [`Robot::touches_ground`].
+    contact_reach: Vec<(ColliderHandle, f32)>,
 }
 
 /// A dynamic body and what its damping needs.
@@ -114,7 +124,7 @@ impl Robot {
         let mut world = PhysicsWorld { gravity: Vector::new(0.0, 0.0, -GRAVITY), ..PhysicsWorld::default() };
         world.integration_parameters.dt = control_dt / sub_steps as f32;
         world.integration_parameters.num_solver_iterations = solver_iterations;
-        Self { world, sub_steps, ground: None, joints: Vec::new(), links: Vec::new() }
+        Self { world, sub_steps, ground: None, joints: Vec::new(), links: Vec::new(), contact_reach: Vec::new() }
     }
 
     /// The plane `z = 0`.
@@ -154,6 +164,7 @@ impl Robot {
                 .can_sleep(false)
                 .angular_damping(0.0),
         );
+        let reach = Self::contact_reach(geoms, centre);
         let mut first = None;
         for geom in geoms {
             let geom = geom
@@ -163,6 +174,7 @@ impl Robot {
                 .friction_combine_rule(CoefficientCombineRule::Multiply)
                 .collision_groups(InteractionGroups::new(ROBOT, GROUND, InteractionTestMode::And));
             let handle = self.world.insert_collider(geom, Some(body));
+            self.contact_reach.push((handle, reach));
             first.get_or_insert(handle);
         }
         let collider = first.expect("a body has at least one geom");
@@ -171,6 +183,18 @@ impl Robot {
         bodies[body].recompute_mass_properties_from_colliders(colliders);
         self.links.push(Link { body, mass, moments });
         BodyPart { body, collider }
+    }
+
+    /// How far from the ground Bullet counts a link made of `geoms` (centre of mass at
+    /// `centre`, body frame) as touching it: its contact breaking threshold.
+    fn contact_reach(geoms: &[ColliderBuilder], centre: Vector) -> f32 {
+        let aabb = geoms
+            .iter()
+            .map(|geom| geom.shape.compute_aabb(&geom.position))
+            .reduce(|a, b| a.merged(&b))
+            .expect("a body has at least one geom");
+        let disc = (aabb.half_extents() + Vector::splat(BULLET_MARGIN)).length() + (aabb.center() - centre).length();
+        BULLET_CONTACT_FACTOR * disc
     }
 
     /// A joint from `parent` to `child` at `anchor` (world coordinates, bodies still at
@@ -311,11 +335,18 @@ impl Robot {
         }
     }
 
-    /// Whether `collider` touches the ground (has an active contact with it).
+    /// Whether `collider` touches the ground as PyBullet's `getContactPoints` says so: a
+    /// contact point within the link's contact breaking threshold. That is 6.5 mm for
+    /// Hopper's foot, where rapier's own contacts reach 20 mm (its prediction distance).
     pub fn touches_ground(&self, collider: ColliderHandle) -> bool {
+        let reach = self
+            .contact_reach
+            .iter()
+            .find_map(|&(handle, reach)| (handle == collider).then_some(reach))
+            .expect("a collider of this robot");
         self.ground
             .and_then(|ground| self.world.narrow_phase.contact_pair(collider, ground))
-            .is_some_and(|pair| pair.has_any_active_contact())
+            .is_some_and(|pair| pair.manifolds().iter().any(|m| m.points.iter().any(|point| point.dist <= reach)))
     }
 
     /// Sets the root's velocity along x (its first degree of freedom), as a shove would.
@@ -330,6 +361,21 @@ impl Robot {
         let (multibody, link_id) = self.world.multibody_joints.get(self.joints[i].handle).expect("joint in the world");
         let freedom = multibody.link(link_id).expect("link of the joint").assembly_id();
         self.set_speed_of_freedom(freedom, speed);
+    }
+
+    /// Moves a planar walker down by `depth`, at rest: along the planar root's z (its
+    /// second degree of freedom, after x), on the link the first joint hangs from.
+    #[cfg(test)]
+    pub fn lower_root(&mut self, depth: f32) {
+        let handle = self.joints.first().expect("a robot with joints").handle;
+        let (multibody, link_id) = self.world.multibody_joints.get_mut(handle).expect("joint in the world");
+        let torso = multibody.link(link_id).and_then(|link| link.parent_id()).expect("the first joint's parent");
+        let z = multibody.link(torso).expect("the root link").assembly_id() + 1;
+        let mut displacement = vec![0.0; multibody.ndofs()];
+        displacement[z] = -depth;
+        multibody.apply_displacements(&displacement);
+        multibody.forward_kinematics(&self.world.bodies, false);
+        multibody.update_rigid_bodies(&mut self.world.bodies, true);
     }
 
     #[cfg(test)]
