@@ -180,10 +180,11 @@ mod tests {
 
     #[test]
     fn random_actions_earn_a_return_in_the_documented_range() {
-        // A random ant does not fall over: every episode runs its 1000 steps at +1 alive,
-        // minus electricity, stall and joints-at-limit costs (the ankles sit at their
-        // limits), with near-zero progress; measured here ≈ 517 for these 3 episodes.
-        // Documented range for the mean of 3 episodes: [-500, 1000].
+        // A random ant mostly stays up: +1 alive a step, minus electricity, stall and
+        // joints-at-limit costs (the ankles start past their limits), with near-zero
+        // progress. Over 10 episodes ours returns 439 in 939 steps, PyBullet's 355 in 741
+        // (`benches/physics_reference.rs`, pybullet_reference.py). Documented range for the
+        // mean of 3 episodes: [-500, 1000].
         let random = checks::random_episodes(&DESCRIPTION, 3);
         let (ret, length) = (random.mean_return, random.mean_length);
         assert!((-500.0..1000.0).contains(&ret), "average random return {ret} over episodes of {length} steps");

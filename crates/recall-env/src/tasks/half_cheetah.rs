@@ -215,7 +215,7 @@ mod tests {
         // Limp, the cheetah sinks until a shin touches the ground: from then on each step
         // pays −1 instead of +1, but the episode only ends at the time limit. PyBullet's
         // limp cheetah is down for 978–980 of its 1 000 steps and returns −1 355 to −1 358
-        // (seeds 0–2, pybullet 3.2.7). Ours returns −1 269 to −1 363 (seeds 0–2,
+        // (seeds 0–2, pybullet 3.2.7). Ours returns −1 265 to −1 359 (seeds 0–2,
         // `benches/physics_reference.rs`): some seeds kneel a few dozen steps later. Seed 0
         // must land within 10% of PyBullet's.
         let mut env = half_cheetah(MAX_EPISODE_STEPS);
@@ -240,7 +240,7 @@ mod tests {
     fn random_actions_earn_a_return_in_the_documented_range() {
         // PyBullet's random HalfCheetah runs its 1 000 steps mostly on its knees, for
         // returns of −1 474 to −1 106 (mean −1 286 over 10 episodes, pybullet 3.2.7); ours
-        // costs more (mean −1 515, `benches/physics_reference.rs`). Documented range for the mean over 5
+        // costs a little more (mean −1 375, `benches/physics_reference.rs`). Documented range for the mean over 5
         // episodes: [−2 000, −500].
         let random = checks::random_episodes(&DESCRIPTION, 5);
         let (ret, length) = (random.mean_return, random.mean_length);

@@ -205,8 +205,8 @@ mod tests {
     #[test]
     fn random_actions_earn_a_return_in_the_documented_range() {
         // Random torques topple the hopper within about fifteen steps: PyBullet's does in
-        // 9.5 on average, for a return of 19.6 (10 episodes, pybullet 3.2.7), ours in 15.0,
-        // for 20.5 (`benches/physics_reference.rs`). Most of that return is progress earned
+        // 9.5 on average, for a return of 19.6 (10 episodes, pybullet 3.2.7), ours in 15.1,
+        // for 20.7 (`benches/physics_reference.rs`). Most of that return is progress earned
         // by leaning back (see `TrackedPoint`). Documented ranges for the mean of 10
         // episodes: return [5, 40], length [5, 20] steps.
         let random = checks::random_episodes(&DESCRIPTION, 10);

@@ -12,12 +12,13 @@
 //! A robot built without [`Robot::add_planar_root`] is free in 3D: rapier gives a
 //! multibody whose root body is dynamic a free 6-DoF root joint.
 //!
-//! rapier's limit constraint only acts once a joint is past its limit, so within one
-//! physics step a fast or hard-driven light link overshoots by `v · dt` plus
-//! `τ · dt² / I`. PyBullet's limits overshoot too, and more: under full bang-bang torque
-//! its Hopper, Walker2D and HalfCheetah reach 1.13, 1.10 and 1.25 of their half-ranges
-//! (scaled positions, pybullet 3.2.7), ours 1.07, 1.05 and 1.23
-//! (`benches/physics_reference.rs`).
+//! Joint limits follow Bullet's rule (rapier is patched for it, `vendor/README.md`): a
+//! joint may reach its limit within a step but not pass it, a small overshoot is pushed
+//! back gently and a deep one, as a reset may leave, is left until the joint comes back.
+//! Under full bang-bang torque PyBullet's Hopper, Walker2D and HalfCheetah reach 1.13,
+//! 1.10 and 1.25 of their half-ranges (scaled positions, pybullet 3.2.7), ours 1.30, 1.22
+//! and 1.19 (`benches/physics_reference.rs`), with one solver iteration where PyBullet's
+//! walkers run 5.
 
 use rapier3d::prelude::nalgebra::Unit;
 use rapier3d::prelude::*;
