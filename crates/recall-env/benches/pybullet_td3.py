@@ -21,7 +21,7 @@ checkpoint format, so `recall eval` tests PyBullet's policy on Recall's task.
 The other way round, `--evaluate <Recall TD3 run directory>` tests the actor of a run's
 `checkpoints/latest.safetensors` on PyBullet's task (10 deterministic episodes, seeds 0-9).
 `--record <run directory> --out FILE` writes one episode of that actor on PyBullet's task
-(seed 0): the start pose, then each step's action and observation, which
+(seed 0): the start pose, then each step's action, observation and reward terms, which
 `cargo bench -p recall-env --bench trajectory_replay -- FILE` replays on Recall's task.
 """
 import argparse
@@ -33,6 +33,8 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+import gym
 
 from pybullet_reference import WALKERS
 
@@ -171,7 +173,10 @@ def numpy_actor(params):
 
 
 def centre_x(env):
-    """The mean x of the centres of mass of the links that have a mass: Recall's `distance`."""
+    """The mean x of the centres of mass of the links that have a mass: Recall's `distance`
+    (0 for Pendulum)."""
+    if not hasattr(env, "_p"):
+        return 0.0
     client = env._p
     xs = []
     for body in range(client.getNumBodies()):
@@ -183,6 +188,42 @@ def centre_x(env):
             else:
                 xs.append(client.getLinkState(body, link)[0][0])
     return float(np.mean(xs))
+
+
+class GymPendulum:
+    """gym 0.26's Pendulum-v1 (Recall's Pendulum) behind the old API PyBullet's tasks have:
+    `seed`, `reset` returning the observation, `step` taking actions in [-1, 1] and
+    returning four values."""
+
+    MAX_TORQUE = 2.0
+
+    def __init__(self):
+        self.env = gym.make("Pendulum-v1", disable_env_checker=True)
+        self.observation_space, self.action_space = self.env.observation_space, self.env.action_space
+        self.next_seed = None
+
+    def seed(self, seed):
+        self.next_seed = seed
+
+    def reset(self):
+        obs, _ = self.env.reset(seed=self.next_seed)
+        self.next_seed = None
+        return obs
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(self.MAX_TORQUE * np.asarray(action, np.float32))
+        return obs, reward, terminated or truncated, info
+
+
+# Each task's maker and time limit: the walkers, and Pendulum to compare the two TD3s on
+# one simulator.
+TASKS = {name: (env_class, MAX_EPISODE_STEPS) for name, (env_class, _) in WALKERS.items()}
+TASKS["Pendulum"] = (GymPendulum, 200)
+
+
+def exp_name(task):
+    """The legend's name: which TD3, on whose simulator."""
+    return f"TD3 reference (JAX, {'gym' if task == 'Pendulum' else 'PyBullet'})"
 
 
 def torch_layers(layers, prefix):
@@ -248,7 +289,7 @@ def save_checkpoint(out, task, seed, state, updates):
     (out / "checkpoints").mkdir(exist_ok=True)
     write_safetensors(out / "checkpoints" / "latest.safetensors", {**networks, **optimiser}, metadata)
     (out / "config.toml").write_text(
-        f'exp_name = "TD3 (PyBullet)"\nseed = {seed}\ntask = "{task}/MDP"\n\n[algo]\nname = "td3"\n'
+        f'exp_name = "{exp_name(task)}"\nseed = {seed}\ntask = "{task}/MDP"\n\n[algo]\nname = "td3"\n'
     )
 
 
@@ -273,7 +314,8 @@ def recall_run_actor(run):
 
 def record_episode(run, path):
     """One episode of `run`'s actor on PyBullet's task from seed 0, as trajectory_replay reads it:
-    the task, the joints' start offsets, then `action | observation after it` per step."""
+    the task, the joints' start offsets, then `action | observation after it | reward terms`
+    per step (alive, progress, electricity with stall, joints at limit)."""
     task, act = recall_run_actor(run)
     env = WALKERS[task][0]()
     env.seed(0)
@@ -284,7 +326,7 @@ def record_episode(run, path):
         action = act(obs)
         obs, _, done, _ = env.step(action)
         length += 1
-        lines.append(" ".join(f"{a:.9g}" for a in action) + " | " + " ".join(f"{o:.9g}" for o in obs))
+        lines.append(" | ".join(" ".join(f"{x:.9g}" for x in part) for part in (action, obs, env.rewards[:4])))
     path.write_text("\n".join(lines) + "\n")
     print(f"{run}'s actor on PyBullet's {task}: {length} steps written to {path}")
 
@@ -292,7 +334,8 @@ def record_episode(run, path):
 def evaluate_recall_run(run, episodes=10):
     """Recall's TD3 actor from `run` on PyBullet's version of its task."""
     task, act = recall_run_actor(run)
-    returns, lengths, distances = test_episodes(WALKERS[task][0](), act, episodes, 0)
+    env_class, max_steps = TASKS[task]
+    returns, lengths, distances = test_episodes(env_class(), act, episodes, 0, max_steps)
     print(
         f"{run} on PyBullet's {task}: return {np.mean(returns):.1f} ± {np.std(returns):.1f}, "
         f"length {np.mean(lengths):.0f}, distance {np.mean(distances):.2f} m over {episodes} episodes"
@@ -311,14 +354,14 @@ def statistics(name, values):
     }
 
 
-def test_episodes(env, act, episodes, seed):
+def test_episodes(env, act, episodes, seed, max_steps=MAX_EPISODE_STEPS):
     returns, lengths, distances = [], [], []
     for episode in range(episodes):
         env.seed(seed + episode)
         obs = env.reset()
         start = centre_x(env)
         ret, length, done = 0.0, 0, False
-        while not done and length < MAX_EPISODE_STEPS:
+        while not done and length < max_steps:
             obs, reward, done, _ = env.step(act(obs))
             ret, length = ret + reward, length + 1
         returns.append(ret)
@@ -327,8 +370,8 @@ def test_episodes(env, act, episodes, seed):
     return returns, lengths, distances
 
 
-def train(task, steps, seed, steps_per_epoch, test_count, out):
-    env_class = WALKERS[task][0]
+def train(task, steps, seed, steps_per_epoch, test_count, start_steps, out):
+    env_class, max_steps = TASKS[task]
     env, test_env = env_class(), env_class()
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     rng = np.random.default_rng(seed)
@@ -358,7 +401,7 @@ def train(task, steps, seed, steps_per_epoch, test_count, out):
 
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(
-        json.dumps({"exp_name": "TD3 (PyBullet)", "task": f"{task}/MDP", "seed": seed, "total_steps": steps}, indent=2)
+        json.dumps({"exp_name": exp_name(task), "task": f"{task}/MDP", "seed": seed, "total_steps": steps}, indent=2)
     )
     progress = open(out / "progress.txt", "w")
     header = None
@@ -367,16 +410,16 @@ def train(task, steps, seed, steps_per_epoch, test_count, out):
     obs, ep_ret, ep_len = env.reset(), 0.0, 0
     episode_returns, episode_lengths, losses = [], [], []
     for t in range(steps):
-        if t < START_STEPS:
+        if t < start_steps:
             action = rng.uniform(-1.0, 1.0, act_dim)
         else:
             action = np.clip(act(obs) + ACT_NOISE * rng.standard_normal(act_dim), -1.0, 1.0)
         next_obs, reward, done, _ = env.step(action)
         ep_ret, ep_len = ep_ret + reward, ep_len + 1
         buffer_obs[t], buffer_act[t], buffer_rew[t], buffer_next[t] = obs, action, reward, next_obs
-        buffer_done[t] = float(done and ep_len < MAX_EPISODE_STEPS)
+        buffer_done[t] = float(done and ep_len < max_steps)
         obs = next_obs
-        if done or ep_len == MAX_EPISODE_STEPS:
+        if done or ep_len == max_steps:
             episode_returns.append(ep_ret)
             episode_lengths.append(ep_len)
             obs, ep_ret, ep_len = env.reset(), 0.0, 0
@@ -389,7 +432,9 @@ def train(task, steps, seed, steps_per_epoch, test_count, out):
             act = numpy_actor(state["params"])
         if (t + 1) % steps_per_epoch == 0:
             epoch = (t + 1) // steps_per_epoch
-            returns, lengths, distances = test_episodes(test_env, act, test_count, 10_000 * seed + 100 * epoch)
+            returns, lengths, distances = test_episodes(
+                test_env, act, test_count, 10_000 * seed + 100 * epoch, max_steps
+            )
             loss_q, q1, loss_pi = np.mean(losses, axis=0) if losses else (np.nan, np.nan, np.nan)
             row = {
                 "Epoch": epoch,
@@ -421,11 +466,12 @@ def train(task, steps, seed, steps_per_epoch, test_count, out):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("task", nargs="?", choices=sorted(WALKERS))
+    parser.add_argument("task", nargs="?", choices=sorted(TASKS))
     parser.add_argument("--steps", type=int, default=200_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--steps-per-epoch", type=int, default=4_000)
     parser.add_argument("--test-episodes", type=int, default=5)
+    parser.add_argument("--start-steps", type=int, default=START_STEPS)
     parser.add_argument("--out", type=pathlib.Path)
     parser.add_argument("--evaluate", type=pathlib.Path, metavar="RUN", help="a Recall TD3 run directory")
     parser.add_argument("--record", type=pathlib.Path, metavar="RUN", help="a run directory; needs --out FILE")
@@ -440,7 +486,7 @@ def main():
         return
     if args.task is None or args.out is None:
         parser.error("training needs a task and --out")
-    train(args.task, args.steps, args.seed, args.steps_per_epoch, args.test_episodes, args.out)
+    train(args.task, args.steps, args.seed, args.steps_per_epoch, args.test_episodes, args.start_steps, args.out)
 
 
 if __name__ == "__main__":

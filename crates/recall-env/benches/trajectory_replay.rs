@@ -1,7 +1,7 @@
 //! Replays on a rapier3d walker an episode recorded on PyBullet's (`pybullet_td3.py
 //! --record`): the same start pose, then PyBullet's actions one by one, open loop. It
-//! prints where the two observations part: both observations of the first 5 steps, and
-//! for the first 20 each step's largest difference and its entry; then each entry's mean absolute difference over the first
+//! prints where the two observations part: both observations and reward terms of the
+//! first 5 steps, and for the first 20 each step's largest difference and its entry; then each entry's mean absolute difference over the first
 //! 10 and 50 steps, with the entries' meanings. Run with
 //! `cargo bench -p recall-env --bench trajectory_replay -- FILE`.
 
@@ -9,12 +9,19 @@ use recall_env::Env;
 use recall_env::tasks::locomotion::{MAX_EPISODE_STEPS, Walker, WalkerDescription};
 use recall_env::tasks::{ant, half_cheetah, hopper, walker2d};
 
-/// A recorded episode: the task, the joints' start offsets, and per step the action and
-/// the observation after it.
+/// A recorded step: the action, the observation after it, and the reward terms (alive,
+/// progress, electricity with stall, joints at limit).
+struct Recorded {
+    action: Vec<f32>,
+    obs: Vec<f32>,
+    terms: Vec<f32>,
+}
+
+/// A recorded episode: the task, the joints' start offsets, and its steps.
 struct Recording {
     description: &'static WalkerDescription,
     offsets: Vec<f32>,
-    steps: Vec<(Vec<f32>, Vec<f32>)>,
+    steps: Vec<Recorded>,
 }
 
 fn numbers(text: &str) -> Vec<f32> {
@@ -35,8 +42,11 @@ fn read(path: &str) -> Recording {
     let offsets = numbers(lines.next().expect("the start offsets on the second line"));
     let steps = lines
         .map(|line| {
-            let (action, obs) = line.split_once('|').expect("`action | observation` on every step's line");
-            (numbers(action), numbers(obs))
+            let parts: Vec<&str> = line.split('|').collect();
+            let [action, obs, terms] = parts[..] else {
+                panic!("{path}: `action | observation | reward terms` on every step's line");
+            };
+            Recorded { action: numbers(action), obs: numbers(obs), terms: numbers(terms) }
         })
         .collect();
     Recording { description, offsets, steps }
@@ -63,12 +73,19 @@ fn main() {
     env.reset_to_pose(&recording.offsets, &mut obs).expect("a walker resets");
     let mut differences: Vec<Vec<f32>> = Vec::new();
     let mut ended = None;
-    for (t, (action, theirs)) in recording.steps.iter().enumerate() {
-        let step = env.step(action, &mut obs).expect("a walker steps");
-        let difference: Vec<f32> = obs.iter().zip(theirs).map(|(ours, theirs)| (ours - theirs).abs()).collect();
+    for (t, recorded) in recording.steps.iter().enumerate() {
+        let step = env.step(&recorded.action, &mut obs).expect("a walker steps");
+        let difference: Vec<f32> = obs.iter().zip(&recorded.obs).map(|(ours, theirs)| (ours - theirs).abs()).collect();
         if t < 5 {
             let show = |o: &[f32]| o.iter().map(|x| format!("{x:6.3}")).collect::<Vec<_>>().join(" ");
-            println!("step {:>2}, PyBullet: {}\n          ours:     {}", t + 1, show(theirs), show(&obs));
+            let terms = env.reward_terms();
+            let ours = [terms.alive, terms.progress, terms.electricity + terms.stall, terms.joints_at_limit];
+            println!("step {:>2}, PyBullet: {}\n          ours:     {}", t + 1, show(&recorded.obs), show(&obs));
+            println!(
+                "          reward terms (alive, progress, electricity, joints at limit), PyBullet: {}, ours: {}",
+                show(&recorded.terms),
+                show(&ours.map(|x| x as f32))
+            );
         }
         if t < 20 {
             let (worst, by) =
