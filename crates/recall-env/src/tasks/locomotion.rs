@@ -416,15 +416,13 @@ pub fn random_episodes(description: &'static WalkerDescription, episodes: u64) -
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let (mut total, mut steps) = (0.0, 0usize);
     let mut terms = RewardTerms::default();
-    let mut action = vec![0.0f32; act_dim];
     for seed in 0..episodes {
         // Each episode draws a whole time limit of actions, whenever it ends.
         let actions: Vec<f32> = (0..MAX_EPISODE_STEPS * act_dim).map(|_| rng.random_range(-1.0..1.0)).collect();
         env.reset(seed, &mut obs).expect("a walker resets");
         let mut ret = 0.0;
         for t in 0..MAX_EPISODE_STEPS {
-            action.copy_from_slice(&actions[t * act_dim..(t + 1) * act_dim]);
-            let step = env.step(&action, &mut obs).expect("a walker steps");
+            let step = env.step(&actions[t * act_dim..(t + 1) * act_dim], &mut obs).expect("a walker steps");
             ret += step.reward;
             terms = terms.combine(env.reward_terms(), |sum, term| sum + term);
             steps += 1;
