@@ -25,6 +25,8 @@ The other way round, `--evaluate <Recall TD3 run directory>` tests the actor of 
 `--record <run directory> --out FILE` writes one episode of that actor on PyBullet's task
 (seed 0): the start pose, then each step's action, observation and reward terms, which
 `cargo bench -p recall-env --bench trajectory_replay -- FILE` replays on Recall's task.
+`--record-limp TASK --out FILE` records 40 steps of zero torque from the model's pose
+instead (a drop and a landing).
 """
 import argparse
 import json
@@ -314,23 +316,27 @@ def recall_run_actor(run):
     return task, act
 
 
-def record_episode(run, path):
-    """One episode of `run`'s actor on PyBullet's task from seed 0, as trajectory_replay reads it:
-    the task, the joints' start offsets, then `action | observation after it | reward terms`
-    per step (alive, progress, electricity with stall, joints at limit)."""
-    task, act = recall_run_actor(run)
+def record_episode(task, act, path, zero_pose=False, max_steps=MAX_EPISODE_STEPS):
+    """One episode of `act` on PyBullet's `task` from seed 0 (from the model's pose, the
+    joints at 0, if `zero_pose`), as trajectory_replay reads it: the task, the joints' start
+    offsets, then `action | observation after it | reward terms` per step (alive, progress,
+    electricity with stall, joints at limit)."""
     env = WALKERS[task][0]()
     env.seed(0)
     obs = env.reset()
+    if zero_pose:
+        for joint in env.robot.ordered_joints:
+            joint.reset_current_position(0, 0)
+        obs = env.robot.calc_state()
     lines = [task, " ".join(f"{joint.current_position()[0]:.9g}" for joint in env.robot.ordered_joints)]
     done, length = False, 0
-    while not done and length < MAX_EPISODE_STEPS:
+    while not done and length < max_steps:
         action = act(obs)
         obs, _, done, _ = env.step(action)
         length += 1
         lines.append(" | ".join(" ".join(f"{x:.9g}" for x in part) for part in (action, obs, env.rewards[:4])))
     path.write_text("\n".join(lines) + "\n")
-    print(f"{run}'s actor on PyBullet's {task}: {length} steps written to {path}")
+    print(f"{length} steps of PyBullet's {task} written to {path}")
 
 
 def evaluate_recall_run(run, episodes=10):
@@ -477,14 +483,22 @@ def main():
     parser.add_argument("--out", type=pathlib.Path)
     parser.add_argument("--evaluate", type=pathlib.Path, metavar="RUN", help="a Recall TD3 run directory")
     parser.add_argument("--record", type=pathlib.Path, metavar="RUN", help="a run directory; needs --out FILE")
+    parser.add_argument(
+        "--record-limp", choices=sorted(WALKERS), metavar="TASK", help="40 steps of zero torque from the zero pose"
+    )
     args = parser.parse_args()
     if args.evaluate:
         evaluate_recall_run(args.evaluate)
         return
-    if args.record:
+    if args.record or args.record_limp:
         if args.out is None:
-            parser.error("--record needs --out FILE")
-        record_episode(args.record, args.out)
+            parser.error("recording needs --out FILE")
+        if args.record:
+            task, act = recall_run_actor(args.record)
+            record_episode(task, act, args.out)
+        else:
+            joints = WALKERS[args.record_limp][0]().action_space.shape[0]
+            record_episode(args.record_limp, lambda _: np.zeros(joints), args.out, zero_pose=True, max_steps=40)
         return
     if args.task is None or args.out is None:
         parser.error("training needs a task and --out")
