@@ -350,10 +350,21 @@ impl Robot {
             .is_some_and(|pair| pair.manifolds().iter().any(|m| m.points.iter().any(|point| point.dist <= reach)))
     }
 
-    /// Sets the root's velocity along x (its first degree of freedom), as a shove would.
+    /// Sets the torso's velocity along x, as a shove would.
     #[cfg(test)]
     pub fn shove(&mut self, speed: f32) {
-        self.set_speed_of_freedom(0, speed);
+        self.set_speed_of_freedom(self.torso_freedom(), speed);
+    }
+
+    /// The first degree of freedom of the link the first joint hangs from (the torso): x,
+    /// for a free root and for a planar one. A planar walker's multibody is rooted at its
+    /// fixed anchor, so that is not the multibody's first degree of freedom.
+    #[cfg(test)]
+    fn torso_freedom(&self) -> usize {
+        let handle = self.joints.first().expect("a robot with joints").handle;
+        let (multibody, link_id) = self.world.multibody_joints.get(handle).expect("joint in the world");
+        let torso = multibody.link(link_id).and_then(|link| link.parent_id()).expect("the first joint's parent");
+        multibody.link(torso).expect("the torso's link").assembly_id()
     }
 
     /// Sets joint `i`'s velocity, leaving the others'.
@@ -364,14 +375,13 @@ impl Robot {
         self.set_speed_of_freedom(freedom, speed);
     }
 
-    /// Moves a planar walker down by `depth`, at rest: along the planar root's z (its
-    /// second degree of freedom, after x), on the link the first joint hangs from.
+    /// Moves a planar walker down by `depth`, at rest: along the planar root's z, the
+    /// torso's second degree of freedom (after x).
     #[cfg(test)]
     pub fn lower_root(&mut self, depth: f32) {
+        let z = self.torso_freedom() + 1;
         let handle = self.joints.first().expect("a robot with joints").handle;
-        let (multibody, link_id) = self.world.multibody_joints.get_mut(handle).expect("joint in the world");
-        let torso = multibody.link(link_id).and_then(|link| link.parent_id()).expect("the first joint's parent");
-        let z = multibody.link(torso).expect("the root link").assembly_id() + 1;
+        let (multibody, _) = self.world.multibody_joints.get_mut(handle).expect("joint in the world");
         let mut displacement = vec![0.0; multibody.ndofs()];
         displacement[z] = -depth;
         multibody.apply_displacements(&displacement);
