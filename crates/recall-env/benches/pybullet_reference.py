@@ -16,6 +16,12 @@ It prints, per task:
   zero action (seeds 0-2);
 - how much of its kinetic energy InvertedPendulum's pole keeps over 30 steps spinning
   at 5 rad/s in zero gravity, with Bullet's link damping and without;
+- Hopper's foot contact: whether a foot held still 5, 6, 7 and 15 mm above the ground
+  counts as touching it, and where the normal force sits just after a limp drop lands;
+- how far a weightless Hopper's centre of mass sinks over 4 steps of full thigh torque
+  (the drift toward its planar root's pivot);
+- the share of steps on which each HalfCheetah part touches the ground under random
+  actions (3 episodes);
 - every link's mass, principal moments of inertia and centre of mass in world
   coordinates just after a reset (`getDynamicsInfo`, `getLinkState`): the tasks' inertias
   copy the moments.
@@ -176,6 +182,76 @@ def limp_length(env, seed):
     return 1000
 
 
+def zero_pose_hopper(gravity=GRAVITY):
+    env = locomotion.HopperBulletEnv()
+    env.seed(0)
+    env.reset()
+    env._p.setGravity(0, 0, -gravity)
+    for joint in env.robot.ordered_joints:
+        joint.reset_current_position(0, 0)
+    return env
+
+
+def foot_touches_at(gap):
+    """Whether the Hopper's foot, held still `gap` above the ground, is in contact."""
+    env = zero_pose_hopper(gravity=0.0)
+    env._p.resetJointState(1, 1, -(0.04 - gap), 0)  # the root's slide z: the foot is 0.04 m up
+    env.step(np.zeros(3))
+    env.step(np.zeros(3))
+    return bool(env.robot.feet_contact[0])
+
+
+def landing_forces():
+    """Contact points (x along the foot, normal force) in the first steps after a limp
+    Hopper dropped from the zero pose lands."""
+    env = zero_pose_hopper()
+    foot = env.robot.parts["foot"]
+    body, link = foot.bodies[foot.bodyIndex], foot.bodyPartIndex
+    steps = []
+    for t in range(1, 10):
+        env.step(np.zeros(3))
+        points = env._p.getContactPoints(bodyA=body, linkIndexA=link)
+        if points:
+            steps.append(f"step {t}: " + ", ".join(f"x {p[5][0]:.2f} m {p[9]:.1f} N" for p in points))
+    return steps
+
+
+def weightless_sink():
+    """How far a weightless Hopper's centre of mass sinks over 4 steps of full thigh torque."""
+    env = zero_pose_hopper(gravity=0.0)
+    client = env._p
+
+    def centre_z():
+        masses, heights = [], []
+        for link in range(client.getNumJoints(1)):
+            mass = client.getDynamicsInfo(1, link)[0]
+            if mass > 0:
+                masses.append(mass)
+                heights.append(client.getLinkState(1, link)[0][2])
+        return np.dot(masses, heights) / np.sum(masses)
+
+    start = centre_z()
+    sinks = []
+    for _ in range(4):
+        env.step(np.array([-1.0, 0.0, 0.0]))
+        sinks.append(start - centre_z())
+    return sinks
+
+
+def random_contact_shares(episodes=3):
+    env = locomotion.HalfCheetahBulletEnv()
+    rng = np.random.default_rng(7)
+    total, steps = np.zeros(len(env.robot.foot_list)), 0
+    for seed in range(episodes):
+        env.seed(seed)
+        env.reset()
+        for _ in range(1000):
+            env.step(rng.uniform(-1, 1, 6))
+            total += env.robot.feet_contact
+            steps += 1
+    return dict(zip(env.robot.foot_list, total / steps))
+
+
 def main():
     for name, env_class, angles, steps in [
         ("InvertedPendulum", pendulums.InvertedPendulumBulletEnv, [0.15], 20),
@@ -204,6 +280,12 @@ def main():
         print_inertias(name, env)
     env = locomotion.HalfCheetahBulletEnv()
     print("HalfCheetah: zero-action returns", [round(limp_return(env, seed), 1) for seed in range(3)])
+    shares = ", ".join(f"{part} {share:.2f}" for part, share in random_contact_shares().items())
+    print(f"HalfCheetah: share of random steps each part touches the ground: {shares}")
+    print("Hopper: foot held still above the ground touches it at", {g: foot_touches_at(g) for g in (0.005, 0.006, 0.007, 0.015)})
+    print("Hopper: limp landing, contact points and normal forces:", "; ".join(landing_forces()))
+    sinks = ", ".join(f"{1000 * s:.1f}" for s in weightless_sink())
+    print(f"Hopper: weightless, full thigh torque: the centre of mass sinks {sinks} mm over 4 steps")
 
 
 if __name__ == "__main__":

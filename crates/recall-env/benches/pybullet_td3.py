@@ -25,8 +25,9 @@ The other way round, `--evaluate <Recall TD3 run directory>` tests the actor of 
 `--record <run directory> --out FILE` writes one episode of that actor on PyBullet's task
 (seed 0): the start pose, then each step's action, observation and reward terms, which
 `cargo bench -p recall-env --bench trajectory_replay -- FILE` replays on Recall's task.
-`--record-limp TASK --out FILE` records 40 steps of zero torque from the model's pose
-instead (a drop and a landing).
+`--record-limp TASK --out FILE` records 40 steps of a constant action from the model's
+pose instead: zero torque (a drop and a landing), or `--action 0,1,0` (a joint pushed
+into its limit).
 """
 import argparse
 import json
@@ -484,8 +485,9 @@ def main():
     parser.add_argument("--evaluate", type=pathlib.Path, metavar="RUN", help="a Recall TD3 run directory")
     parser.add_argument("--record", type=pathlib.Path, metavar="RUN", help="a run directory; needs --out FILE")
     parser.add_argument(
-        "--record-limp", choices=sorted(WALKERS), metavar="TASK", help="40 steps of zero torque from the zero pose"
+        "--record-limp", choices=sorted(WALKERS), metavar="TASK", help="40 steps of --action from the zero pose"
     )
+    parser.add_argument("--action", help="with --record-limp: the constant action, e.g. 0,1,0 (default zeros)")
     args = parser.parse_args()
     if args.evaluate:
         evaluate_recall_run(args.evaluate)
@@ -498,7 +500,10 @@ def main():
             record_episode(task, act, args.out)
         else:
             joints = WALKERS[args.record_limp][0]().action_space.shape[0]
-            record_episode(args.record_limp, lambda _: np.zeros(joints), args.out, zero_pose=True, max_steps=40)
+            action = np.array([float(a) for a in args.action.split(",")]) if args.action else np.zeros(joints)
+            if action.shape != (joints,):
+                parser.error(f"--action needs {joints} comma-separated numbers for {args.record_limp}")
+            record_episode(args.record_limp, lambda _: action, args.out, zero_pose=True, max_steps=40)
         return
     if args.task is None or args.out is None:
         parser.error("training needs a task and --out")

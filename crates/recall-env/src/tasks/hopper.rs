@@ -182,7 +182,7 @@ mod tests {
         // Without gravity or contact, full thigh torque the other way turns the torso, and
         // the centre of mass should stay put. PyBullet's planar root pivots 1.25 m below
         // the torso and integrates the joint coordinates, so its centre of mass sinks by
-        // 0.6, 5.1, 17.2 and 36.8 mm over the first four steps (pybullet 3.2.7). Ours pivots
+        // 0.5, 5.1, 17.2 and 36.7 mm over the first four steps (pybullet 3.2.7, `pybullet_reference.py`). Ours pivots
         // at the same place and sinks 42 mm; pivoting at the torso's centre, it rose 0.3 mm.
         let centre_z = |body: &WalkerBody| {
             let (mass, moment) = body
@@ -194,7 +194,7 @@ mod tests {
         };
         let start = centre_z(&pushed([0.0; 3], 0, true));
         let sunk = start - centre_z(&pushed([-75.0, 0.0, 0.0], 4, true));
-        assert!((0.025..0.05).contains(&sunk), "the centre of mass sank {sunk} m in four steps; PyBullet's 0.0368");
+        assert!((0.025..0.05).contains(&sunk), "the centre of mass sank {sunk} m in four steps; PyBullet's 0.0367");
     }
 
     #[test]

@@ -257,7 +257,7 @@ impl Robot {
 
     /// Clears rapier's default joint damping, so only our torques and the contacts act.
     pub fn remove_joint_damping(&mut self) {
-        let handle = self.joints.first().expect("a robot with joints").handle;
+        let handle = self.multibody_joint();
         let (multibody, _) = self.world.multibody_joints.get_mut(handle).expect("joint in the world");
         multibody.damping_mut().fill(0.0);
     }
@@ -298,10 +298,15 @@ impl Robot {
         Ok(())
     }
 
+    /// A joint of the robot's one multibody, to reach the multibody by.
+    fn multibody_joint(&self) -> MultibodyJointHandle {
+        self.joints.first().expect("a robot with joints").handle
+    }
+
     /// Gives the links' bodies the velocities the step ended with (rapier leaves them one
     /// velocity update behind), for the link damping and the observation.
     fn refresh_link_velocities(&mut self) {
-        let handle = self.joints.first().expect("a robot with joints").handle;
+        let handle = self.multibody_joint();
         let (multibody, _) = self.world.multibody_joints.get_mut(handle).expect("joint in the world");
         multibody.update_velocities(&mut self.world.bodies);
     }
@@ -361,7 +366,7 @@ impl Robot {
     /// fixed anchor, so that is not the multibody's first degree of freedom.
     #[cfg(test)]
     fn torso_freedom(&self) -> usize {
-        let handle = self.joints.first().expect("a robot with joints").handle;
+        let handle = self.multibody_joint();
         let (multibody, link_id) = self.world.multibody_joints.get(handle).expect("joint in the world");
         let torso = multibody.link(link_id).and_then(|link| link.parent_id()).expect("the first joint's parent");
         multibody.link(torso).expect("the torso's link").assembly_id()
@@ -380,7 +385,7 @@ impl Robot {
     #[cfg(test)]
     pub fn lower_root(&mut self, depth: f32) {
         let z = self.torso_freedom() + 1;
-        let handle = self.joints.first().expect("a robot with joints").handle;
+        let handle = self.multibody_joint();
         let (multibody, _) = self.world.multibody_joints.get_mut(handle).expect("joint in the world");
         let mut displacement = vec![0.0; multibody.ndofs()];
         displacement[z] = -depth;
@@ -391,7 +396,7 @@ impl Robot {
 
     #[cfg(test)]
     fn set_speed_of_freedom(&mut self, freedom: usize, speed: f32) {
-        let handle = self.joints.first().expect("a robot with joints").handle;
+        let handle = self.multibody_joint();
         let (multibody, _) = self.world.multibody_joints.get_mut(handle).expect("joint in the world");
         multibody.generalized_velocity_mut()[freedom] = speed;
         multibody.forward_kinematics(&self.world.bodies, false);
