@@ -10,7 +10,9 @@
 //!   `env.rewards` has it);
 //! - the largest scaled joint position under full bang-bang torque, 300 steps from seed 3;
 //! - how long zero action keeps each walker up (seeds 0–4), and HalfCheetah's return with
-//!   zero action (seeds 0–2).
+//!   zero action (seeds 0–2);
+//! - a limp Hopper dropped from its zero pose: where its foot touches the ground and with
+//!   what normal force, and the foot's velocity, after each step from the landing on.
 
 use recall_env::Env;
 use recall_env::tasks::locomotion::{MAX_EPISODE_STEPS, Walker, WalkerDescription, episode, random_episodes};
@@ -115,7 +117,33 @@ fn walkers() {
     println!("HalfCheetah: zero-action returns [{}]", returns.join(", "));
 }
 
+fn hopper_landing() {
+    let mut body = hopper::build();
+    let (foot, foot_geom) = (body.parts[3], body.feet[0]);
+    let mut steps = Vec::new();
+    for t in 1..10 {
+        body.robot.step(&[0.0; 3]).expect("a finite state");
+        let contacts = body.robot.ground_contacts(foot_geom);
+        if contacts.is_empty() {
+            continue;
+        }
+        let forces: Vec<String> =
+            contacts.iter().map(|(point, force)| format!("x {:.2} m {force:.1} N", point.x)).collect();
+        let foot = body.robot.body(foot);
+        let (v, w) = (foot.linvel(), foot.angvel());
+        steps.push(format!(
+            "step {t}: {}; foot vx {:+.3} vz {:+.3} m/s, wy {:+.3} rad/s",
+            forces.join(", "),
+            v.x,
+            v.z,
+            w.y
+        ));
+    }
+    println!("Hopper: limp landing, contact points and normal forces: {}", steps.join("; "));
+}
+
 fn main() {
     pendulum_drifts();
     walkers();
+    hopper_landing();
 }

@@ -203,16 +203,21 @@ def foot_touches_at(gap):
 
 def landing_forces():
     """Contact points (x along the foot, normal force) in the first steps after a limp
-    Hopper dropped from the zero pose lands."""
+    Hopper dropped from the zero pose lands, and the foot's velocity after each."""
     env = zero_pose_hopper()
     foot = env.robot.parts["foot"]
     body, link = foot.bodies[foot.bodyIndex], foot.bodyPartIndex
+    sub_steps = env._p.getPhysicsEngineParameters()["numSubSteps"]
     steps = []
     for t in range(1, 10):
         env.step(np.zeros(3))
         points = env._p.getContactPoints(bodyA=body, linkIndexA=link)
         if points:
-            steps.append(f"step {t}: " + ", ".join(f"x {p[5][0]:.2f} m {p[9]:.1f} N" for p in points))
+            # PyBullet divides the last sub-step's impulse by the whole control step.
+            forces = ", ".join(f"x {p[5][0]:.2f} m {p[9] * sub_steps:.1f} N" for p in points)
+            state = env._p.getLinkState(body, link, computeLinkVelocity=1)
+            (vx, _, vz), (_, wy, _) = state[6], state[7]
+            steps.append(f"step {t}: {forces}; foot vx {vx:+.3f} vz {vz:+.3f} m/s, wy {wy:+.3f} rad/s")
     return steps
 
 

@@ -240,8 +240,8 @@ mod tests {
     fn random_actions_earn_a_return_in_the_documented_range() {
         // PyBullet's random HalfCheetah runs its 1 000 steps mostly on its knees, for
         // returns of −1 474 to −1 106 (mean −1 286 over 10 episodes, pybullet 3.2.7); ours
-        // costs a little more (mean −1 375, `benches/physics_reference.rs`). Documented range for the mean over 5
-        // episodes: [−2 000, −500].
+        // about the same (mean −1 276, `benches/physics_reference.rs`). Documented range
+        // for the mean over 5 episodes: [−2 000, −500].
         let random = checks::random_episodes(&DESCRIPTION, 5);
         let (ret, length) = (random.mean_return, random.mean_length);
         assert!((-2000.0..-500.0).contains(&ret), "average random return {ret} over episodes of {length} steps");

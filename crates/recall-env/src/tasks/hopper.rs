@@ -134,11 +134,36 @@ mod tests {
     }
 
     #[test]
+    fn a_landing_foot_grips_bounces_and_rests_on_its_heel_as_pybullets() {
+        // A limp Hopper dropped from its zero pose lands flat at step 6. PyBullet's heel
+        // touches first and grips, the toe hits a sub-step later and is pushed out: after
+        // step 6 the foot moves at vx −0.102, vz +0.341 m/s, then it rests on its heel
+        // alone with 56.7, 57.6 and 57.9 N at steps 7–9 (pybullet_reference.py). Before
+        // Bullet's manifold and push-out, ours stopped dead on both ends, and its foot slid
+        // on the ground: friction on a planar robot's feet did nothing (vendor/README.md).
+        let mut body = build();
+        let (foot, foot_geom) = (body.parts[3], body.feet[0]);
+        for _ in 0..6 {
+            body.robot.step(&[0.0; 3]).unwrap();
+        }
+        let v = body.robot.body(foot).linvel();
+        assert!((v.x + 0.102).abs() < 0.01 && (v.z - 0.341).abs() < 0.02, "foot at {v:?} m/s after landing");
+        for (step, pybullet) in [(7, 56.7), (8, 57.6), (9, 57.9)] {
+            body.robot.step(&[0.0; 3]).unwrap();
+            let contacts = body.robot.ground_contacts(foot_geom);
+            let &[(point, force)] = contacts.as_slice() else {
+                panic!("step {step}: the foot touches at {contacts:?}, PyBullet's with its heel alone")
+            };
+            assert!(point.x < -0.12 && (force - pybullet).abs() < 3.0, "step {step}: {force} N at x {}", point.x);
+        }
+    }
+
+    #[test]
     fn joint_limits_hold_under_full_torque() {
-        // PyBullet's hopper reaches 1.13 in scaled position under this policy; ours 1.30
+        // PyBullet's hopper reaches 1.13 in scaled position under this policy; ours 1.07
         // (`benches/physics_reference.rs` prints both): the same limit rule (see
-        // `vendor/README.md`), but one solver iteration a sub-step where PyBullet runs 5.
-        checks::limits_hold(&DESCRIPTION, 0.35, |t| vec![if (t / 20) % 2 == 0 { 1.0 } else { -1.0 }; 3]);
+        // `vendor/README.md`) and the same 5 iterations.
+        checks::limits_hold(&DESCRIPTION, 0.15, |t| vec![if (t / 20) % 2 == 0 { 1.0 } else { -1.0 }; 3]);
     }
 
     /// Hopper from its zero pose, with `efforts` (N·m) on the joints for `steps` control
@@ -205,8 +230,8 @@ mod tests {
     #[test]
     fn random_actions_earn_a_return_in_the_documented_range() {
         // Random torques topple the hopper within about fifteen steps: PyBullet's does in
-        // 9.5 on average, for a return of 19.6 (10 episodes, pybullet 3.2.7), ours in 15.1,
-        // for 20.7 (`benches/physics_reference.rs`). Most of that return is progress earned
+        // 9.5 on average, for a return of 19.6 (10 episodes, pybullet 3.2.7), ours in 14.7,
+        // for 20.1 (`benches/physics_reference.rs`). Most of that return is progress earned
         // by leaning back (see `TrackedPoint`). Documented ranges for the mean of 10
         // episodes: return [5, 40], length [5, 20] steps.
         let random = checks::random_episodes(&DESCRIPTION, 10);

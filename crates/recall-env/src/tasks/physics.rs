@@ -16,9 +16,14 @@
 //! joint may reach its limit within a step but not pass it, a small overshoot is pushed
 //! back gently and a deep one, as a reset may leave, is left until the joint comes back.
 //! Under full bang-bang torque PyBullet's Hopper, Walker2D and HalfCheetah reach 1.13,
-//! 1.10 and 1.25 of their half-ranges (scaled positions, pybullet 3.2.7), ours 1.30, 1.22
-//! and 1.19 (`benches/physics_reference.rs`), with one solver iteration where PyBullet's
-//! walkers run 5.
+//! 1.10 and 1.25 of their half-ranges (scaled positions, pybullet 3.2.7), ours 1.07, 1.08
+//! and 1.19 (`benches/physics_reference.rs`).
+//!
+//! Ground contacts follow Bullet's rules too: which points of a foot touch
+//! ([`BulletManifolds`]), how hard a penetration is pushed out ([`CONTACT_ERP`]) and how
+//! many iterations solve them ([`CONTACT_PGS_ITERATIONS`]); with rapier patched so that
+//! friction on a planar robot's feet acts (`vendor/README.md`). A limp Hopper dropped on
+//! its foot lands, bounces and settles on its heel as PyBullet's, to a few per cent.
 
 use rapier3d::prelude::nalgebra::Unit;
 use rapier3d::prelude::*;
@@ -32,6 +37,9 @@ pub const GRAVITY: f32 = 9.8;
 /// 5 rad/s in zero gravity loses 14% of its kinetic energy in 30 control steps to it.
 pub const LINK_DAMPING: f32 = 0.04;
 
+/// A point of a contact manifold, as rapier keeps it.
+type ContactPoint = TrackedContact<ContactData>;
+
 /// Collision group of robot geoms: they touch the ground only, as PyBullet's MJCF
 /// models with `conaffinity="0"` (or chains whose only possible contacts are parents).
 const ROBOT: Group = Group::GROUP_1;
@@ -40,6 +48,19 @@ const GROUND: Group = Group::GROUP_2;
 /// PyBullet's stadium floor and the robot geoms both have lateral friction 0.8, and
 /// Bullet multiplies the two.
 const FRICTION: f32 = 0.8;
+
+/// The share of a contact's penetration Bullet pushes out in one sub-step. Its
+/// multibodies have no split impulse, so the push-out stays in the velocity: a limp
+/// Hopper's toe, landing 3.4–7.7 mm deep from four drop heights, leaves the ground at
+/// 0.90 of its depth per sub-step in PyBullet (pybullet 3.2.7), its heel, at the
+/// surface, at 0. rapier's default (0.07 of it, with a stabilization pass that takes the
+/// push-out back out of the velocity) made a landing foot stop dead where PyBullet's
+/// bounces.
+const CONTACT_ERP: f32 = 0.9;
+/// PyBullet's walkers solve their contacts with 5 iterations (`numSolverIterations`).
+/// With fewer, a foot landing on one end overturns: the other end's push-out drives the
+/// first end into the ground.
+const CONTACT_PGS_ITERATIONS: usize = 5;
 
 /// Bullet's collision margin around a link's geoms (m), which grows the box its inertia
 /// and its contact reach are taken from.
@@ -101,8 +122,8 @@ pub struct Robot {
     pub joints: Vec<Joint>,
     /// Every dynamic body, for the link damping.
     links: Vec<Link>,
-    /// Each collider's contact reach (m): see [`Robot::touches_ground`].
-    contact_reach: Vec<(ColliderHandle, f32)>,
+    /// Which of rapier's ground contacts the solver sees, and each collider's reach.
+    contacts: BulletManifolds,
 }
 
 /// A dynamic body and what its damping needs.
@@ -125,17 +146,36 @@ impl Robot {
         let mut world = PhysicsWorld { gravity: Vector::new(0.0, 0.0, -GRAVITY), ..PhysicsWorld::default() };
         world.integration_parameters.dt = control_dt / sub_steps as f32;
         world.integration_parameters.num_solver_iterations = solver_iterations;
-        Self { world, sub_steps, ground: None, joints: Vec::new(), links: Vec::new(), contact_reach: Vec::new() }
+        Self {
+            world,
+            sub_steps,
+            ground: None,
+            joints: Vec::new(),
+            links: Vec::new(),
+            contacts: BulletManifolds::default(),
+        }
     }
 
-    /// The plane `z = 0`.
+    /// The plane `z = 0`, touched as in Bullet: through [`BulletManifolds`], and with
+    /// the push-out of [`CONTACT_ERP`] kept (no stabilization pass), solved in
+    /// [`CONTACT_PGS_ITERATIONS`].
     pub fn add_ground(&mut self) {
         let plane = ColliderBuilder::halfspace(Unit::new_unchecked(Vector::Z))
             .friction(FRICTION)
             .friction_combine_rule(CoefficientCombineRule::Multiply)
             .restitution(0.0)
-            .collision_groups(InteractionGroups::new(GROUND, ROBOT, InteractionTestMode::And));
+            .collision_groups(InteractionGroups::new(GROUND, ROBOT, InteractionTestMode::And))
+            .active_hooks(ActiveHooks::MODIFY_SOLVER_CONTACTS);
         self.ground = Some(self.world.insert_collider(plane, None));
+        let parameters = &mut self.world.integration_parameters;
+        parameters.num_internal_stabilization_iterations = 0;
+        parameters.num_internal_pgs_iterations = CONTACT_PGS_ITERATIONS;
+        // rapier's push-out per sub-step is ω h / (ω h + 2ζ): with ζ = 1 the constraint is
+        // stiff (its softness, 0.3% of the impulse, is negligible) and ω h = 2ζ e / (1 − e).
+        let damping_ratio = 1.0;
+        let angular_frequency = 2.0 * damping_ratio * CONTACT_ERP / (1.0 - CONTACT_ERP) / parameters.dt;
+        parameters.static_contact_softness =
+            SpringCoefficients::new(angular_frequency / std::f32::consts::TAU, damping_ratio);
     }
 
     /// A fixed body at the origin, to hang a multibody from.
@@ -175,7 +215,7 @@ impl Robot {
                 .friction_combine_rule(CoefficientCombineRule::Multiply)
                 .collision_groups(InteractionGroups::new(ROBOT, GROUND, InteractionTestMode::And));
             let handle = self.world.insert_collider(geom, Some(body));
-            self.contact_reach.push((handle, reach));
+            self.contacts.reach.push((handle, reach));
             first.get_or_insert(handle);
         }
         let collider = first.expect("a body has at least one geom");
@@ -289,7 +329,7 @@ impl Robot {
     pub fn step(&mut self, efforts: &[f32]) -> Result<(), &'static str> {
         for _ in 0..self.sub_steps {
             self.apply_efforts(efforts);
-            self.world.step();
+            self.world.step_with_events(&self.contacts, &());
             if !self.world.quarantine().is_empty() {
                 return Err("body state");
             }
@@ -342,17 +382,41 @@ impl Robot {
     }
 
     /// Whether `collider` touches the ground as PyBullet's `getContactPoints` says so: a
-    /// contact point within the link's contact breaking threshold. That is 6.5 mm for
-    /// Hopper's foot, where rapier's own contacts reach 20 mm (its prediction distance).
+    /// point in Bullet's manifold, which holds points within the link's contact breaking
+    /// threshold. That is 6.5 mm for Hopper's foot, where rapier's own contacts reach
+    /// 20 mm (its prediction distance).
     pub fn touches_ground(&self, collider: ColliderHandle) -> bool {
-        let reach = self
-            .contact_reach
-            .iter()
-            .find_map(|&(handle, reach)| (handle == collider).then_some(reach))
-            .expect("a collider of this robot");
-        self.ground
-            .and_then(|ground| self.world.narrow_phase.contact_pair(collider, ground))
-            .is_some_and(|pair| pair.manifolds().iter().any(|m| m.points.iter().any(|point| point.dist <= reach)))
+        self.bullet_points(collider).next().is_some()
+    }
+
+    /// Where `collider` touches the ground (world coordinates) and the normal force (N)
+    /// the last sub-step put there, for each point of Bullet's manifold, as PyBullet's
+    /// `getContactPoints` lists them.
+    pub fn ground_contacts(&self, collider: ColliderHandle) -> Vec<(Vector, f32)> {
+        let position = self.world.colliders[collider].position();
+        let dt = self.world.integration_parameters.dt;
+        self.bullet_points(collider)
+            .map(|(point, robot_first)| {
+                let local = if robot_first { point.local_p1 } else { point.local_p2 };
+                (position * local, point.data.impulse / dt)
+            })
+            .collect()
+    }
+
+    /// The points of the manifold between `collider` and the ground that Bullet's would
+    /// hold, each with whether the robot's geom is the pair's first collider.
+    fn bullet_points(&self, collider: ColliderHandle) -> impl Iterator<Item = (&ContactPoint, bool)> {
+        let pair = self.ground.and_then(|ground| self.world.narrow_phase.contact_pair(collider, ground));
+        pair.into_iter().flat_map(move |pair| {
+            let robot_first = pair.collider1 == collider;
+            pair.manifolds().iter().flat_map(move |manifold| {
+                manifold
+                    .points
+                    .iter()
+                    .filter(move |point| manifold.data.user_data & BulletManifolds::feature(point, robot_first) != 0)
+                    .map(move |point| (point, robot_first))
+            })
+        })
     }
 
     /// Sets the torso's velocity along x, as a shove would.
@@ -454,6 +518,60 @@ impl Joint {
             JointKind::Hinge => 3,
         };
         (link.joint().coords()[coordinate], multibody.joint_velocity(link)[0])
+    }
+}
+
+/// Bullet's persistent contact manifold between a robot's geom and the ground, as a
+/// filter on rapier's. Bullet adds one point per step, the geom's deepest (a capsule's
+/// lower end), keeps it while it stays within the link's contact breaking threshold,
+/// and solves only the points it keeps; rapier puts a capsule's both ends in its
+/// manifold as soon as they come within its 20 mm prediction distance. A capsule foot
+/// landing flat on PyBullet touches with its lower end first, and from then on with
+/// that end alone while the other stays lifted.
+#[derive(Default)]
+struct BulletManifolds {
+    /// Each robot collider's contact breaking threshold (m).
+    reach: Vec<(ColliderHandle, f32)>,
+}
+
+impl BulletManifolds {
+    /// The bit of `point`'s feature on the robot's geom (a capsule's end, a ball's
+    /// surface) in a manifold's user data.
+    fn feature(point: &ContactPoint, robot_first: bool) -> u32 {
+        1 << ((if robot_first { point.fid1 } else { point.fid2 }).0 & 31)
+    }
+
+    fn reach(&self, collider: ColliderHandle) -> Option<f32> {
+        self.reach.iter().find_map(|&(handle, reach)| (handle == collider).then_some(reach))
+    }
+}
+
+impl PhysicsHooks for BulletManifolds {
+    /// Keeps the manifold's points (by their feature on the robot's geom, in the
+    /// manifold's user data) from step to step, adds the deepest, and hands only those
+    /// to the solver.
+    fn modify_solver_contacts(&self, context: &mut ContactModificationContext) {
+        let (robot_first, reach) = match (self.reach(context.collider1), self.reach(context.collider2)) {
+            (Some(reach), _) => (true, reach),
+            (None, Some(reach)) => (false, reach),
+            (None, None) => return,
+        };
+        let Some(rigid) = context.rigid_mut() else { return };
+        let points = &rigid.manifold.points;
+        let feature = |point| Self::feature(point, robot_first);
+        let within_reach =
+            points.iter().filter(|point| point.dist <= reach).fold(0, |mask, point| mask | feature(point));
+        let mut kept = *rigid.user_data & within_reach;
+        if let Some(deepest) = points.iter().min_by(|a, b| a.dist.total_cmp(&b.dist)) {
+            if deepest.dist <= reach {
+                kept |= feature(deepest);
+            }
+        }
+        *rigid.user_data = kept;
+        rigid.solver_contacts.retain(|contact| {
+            let point = &points[(contact.contact_id[0] & !NEW_CONTACT_BIT) as usize];
+            kept & feature(point) != 0
+        });
     }
 }
 

@@ -99,9 +99,9 @@ mod tests {
 
     #[test]
     fn joint_limits_hold_under_full_torque() {
-        // PyBullet's walker reaches 1.10 in scaled position under this policy; ours 1.22
+        // PyBullet's walker reaches 1.10 in scaled position under this policy; ours 1.08
         // (`benches/physics_reference.rs` prints both; see the hopper's test).
-        checks::limits_hold(&DESCRIPTION, 0.3, |t| vec![if (t / 20) % 2 == 0 { 1.0 } else { -1.0 }; 6]);
+        checks::limits_hold(&DESCRIPTION, 0.15, |t| vec![if (t / 20) % 2 == 0 { 1.0 } else { -1.0 }; 6]);
     }
 
     #[test]
@@ -113,7 +113,7 @@ mod tests {
     fn random_actions_earn_a_return_in_the_documented_range() {
         // Random torques topple the walker within about fifteen steps: PyBullet's does in
         // 14.0 on average, for a return of 16.7 (10 episodes, pybullet 3.2.7), ours in 14.7,
-        // for 15.5 (`benches/physics_reference.rs`). Documented ranges for the mean of 10
+        // for 16.8 (`benches/physics_reference.rs`). Documented ranges for the mean of 10
         // episodes: return [5, 40], length [7, 28] steps.
         let random = checks::random_episodes(&DESCRIPTION, 10);
         let (ret, length) = (random.mean_return, random.mean_length);
