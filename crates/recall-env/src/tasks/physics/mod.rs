@@ -25,8 +25,13 @@
 //! friction on a planar robot's feet acts (`vendor/README.md`). A limp Hopper dropped on
 //! its foot lands, bounces and settles on its heel as PyBullet's, to a few per cent.
 
+mod ground_contact;
+
+use rapier3d::parry::query::{DefaultQueryDispatcher, QueryDispatcher};
 use rapier3d::prelude::nalgebra::Unit;
 use rapier3d::prelude::*;
+
+use ground_contact::{BulletManifolds, CapsulesOnGround, ContactPoint};
 
 /// PyBullet's scenes use `gravity=9.8`, not MuJoCo's 9.81.
 pub const GRAVITY: f32 = 9.8;
@@ -36,9 +41,6 @@ pub const GRAVITY: f32 = 9.8;
 /// `−m v (0.04 + 0.04 |v|)` and a torque `−I ω (0.04 + 0.04 |ω|)`. A pole spinning at
 /// 5 rad/s in zero gravity loses 14% of its kinetic energy in 30 control steps to it.
 pub const LINK_DAMPING: f32 = 0.04;
-
-/// A point of a contact manifold, as rapier keeps it.
-type ContactPoint = TrackedContact<ContactData>;
 
 /// Collision group of robot geoms: they touch the ground only, as PyBullet's MJCF
 /// models with `conaffinity="0"` (or chains whose only possible contacts are parents).
@@ -158,7 +160,7 @@ impl Robot {
 
     /// The plane `z = 0`, touched as in Bullet: through [`BulletManifolds`], and with
     /// the push-out of [`CONTACT_ERP`] kept (no stabilization pass), solved in
-    /// [`CONTACT_PGS_ITERATIONS`].
+    /// [`CONTACT_PGS_ITERATIONS`]. Its manifolds with capsules are [`CapsulesOnGround`]'s.
     pub fn add_ground(&mut self) {
         let plane = ColliderBuilder::halfspace(Unit::new_unchecked(Vector::Z))
             .friction(FRICTION)
@@ -167,6 +169,7 @@ impl Robot {
             .collision_groups(InteractionGroups::new(GROUND, ROBOT, InteractionTestMode::And))
             .active_hooks(ActiveHooks::MODIFY_SOLVER_CONTACTS);
         self.ground = Some(self.world.insert_collider(plane, None));
+        self.world.narrow_phase.set_query_dispatcher(CapsulesOnGround.chain(DefaultQueryDispatcher));
         let parameters = &mut self.world.integration_parameters;
         parameters.num_internal_stabilization_iterations = 0;
         parameters.num_internal_pgs_iterations = CONTACT_PGS_ITERATIONS;
@@ -518,60 +521,6 @@ impl Joint {
             JointKind::Hinge => 3,
         };
         (link.joint().coords()[coordinate], multibody.joint_velocity(link)[0])
-    }
-}
-
-/// Bullet's persistent contact manifold between a robot's geom and the ground, as a
-/// filter on rapier's. Bullet adds one point per step, the geom's deepest (a capsule's
-/// lower end), keeps it while it stays within the link's contact breaking threshold,
-/// and solves only the points it keeps; rapier puts a capsule's both ends in its
-/// manifold as soon as they come within its 20 mm prediction distance. A capsule foot
-/// landing flat on PyBullet touches with its lower end first, and from then on with
-/// that end alone while the other stays lifted.
-#[derive(Default)]
-struct BulletManifolds {
-    /// Each robot collider's contact breaking threshold (m).
-    reach: Vec<(ColliderHandle, f32)>,
-}
-
-impl BulletManifolds {
-    /// The bit of `point`'s feature on the robot's geom (a capsule's end, a ball's
-    /// surface) in a manifold's user data.
-    fn feature(point: &ContactPoint, robot_first: bool) -> u32 {
-        1 << ((if robot_first { point.fid1 } else { point.fid2 }).0 & 31)
-    }
-
-    fn reach(&self, collider: ColliderHandle) -> Option<f32> {
-        self.reach.iter().find_map(|&(handle, reach)| (handle == collider).then_some(reach))
-    }
-}
-
-impl PhysicsHooks for BulletManifolds {
-    /// Keeps the manifold's points (by their feature on the robot's geom, in the
-    /// manifold's user data) from step to step, adds the deepest, and hands only those
-    /// to the solver.
-    fn modify_solver_contacts(&self, context: &mut ContactModificationContext) {
-        let (robot_first, reach) = match (self.reach(context.collider1), self.reach(context.collider2)) {
-            (Some(reach), _) => (true, reach),
-            (None, Some(reach)) => (false, reach),
-            (None, None) => return,
-        };
-        let Some(rigid) = context.rigid_mut() else { return };
-        let points = &rigid.manifold.points;
-        let feature = |point| Self::feature(point, robot_first);
-        let within_reach =
-            points.iter().filter(|point| point.dist <= reach).fold(0, |mask, point| mask | feature(point));
-        let mut kept = *rigid.user_data & within_reach;
-        if let Some(deepest) = points.iter().min_by(|a, b| a.dist.total_cmp(&b.dist)) {
-            if deepest.dist <= reach {
-                kept |= feature(deepest);
-            }
-        }
-        *rigid.user_data = kept;
-        rigid.solver_contacts.retain(|contact| {
-            let point = &points[(contact.contact_id[0] & !NEW_CONTACT_BIT) as usize];
-            kept & feature(point) != 0
-        });
     }
 }
 
