@@ -257,6 +257,50 @@ def random_contact_shares(episodes=3):
     return dict(zip(env.robot.foot_list, total / steps))
 
 
+def toe_rebound(lifts=(0.0, 0.01, 0.03, 0.06)):
+    """For a limp Hopper dropped from its zero pose raised by each lift, the toe's speed
+    out of the ground after the sub-step it lands in, as a share of its depth per sub-step."""
+    shares = []
+    for lift in lifts:
+        env = zero_pose_hopper()
+        client = env._p
+        client.resetJointState(1, 1, lift, 0)  # the root's slide z
+        sub_step = env.scene.timestep
+        client.setPhysicsEngineParameter(fixedTimeStep=sub_step, numSubSteps=1)
+        foot = env.robot.parts["foot"]
+        body, link = foot.bodies[foot.bodyIndex], foot.bodyPartIndex
+        for _ in range(100):
+            client.stepSimulation()
+            points = client.getContactPoints(bodyA=body, linkIndexA=link)
+            if len(points) == 2:
+                state = client.getLinkState(body, link, computeLinkVelocity=1)
+                centre_x, (_, _, vz), (_, wy, _) = state[0][0], state[6], state[7]
+                toe = max(points, key=lambda p: p[5][0])
+                toe_speed = vz - wy * (toe[5][0] - centre_x)
+                shares.append(toe_speed / (-toe[8] / sub_step))
+                break
+    return shares
+
+
+def limit_arrival(steps=3):
+    """How far HalfCheetah's back foot, started 0.05 rad inside its lower limit and driven
+    toward it with full torque, is past the limit after each step (rad)."""
+    env = locomotion.HalfCheetahBulletEnv()
+    env.seed(0)
+    env.reset()
+    for joint in env.robot.ordered_joints:
+        joint.reset_current_position(0, 0)
+    foot = env.robot.ordered_joints[2]
+    foot.reset_current_position(foot.lowerLimit + 0.05, 0)
+    action = np.zeros(6)
+    action[2] = -1.0
+    past = []
+    for _ in range(steps):
+        env.step(action)
+        past.append(foot.lowerLimit - foot.current_position()[0])
+    return past
+
+
 def main():
     for name, env_class, angles, steps in [
         ("InvertedPendulum", pendulums.InvertedPendulumBulletEnv, [0.15], 20),
@@ -291,6 +335,10 @@ def main():
     print("Hopper: limp landing, contact points and normal forces:", "; ".join(landing_forces()))
     sinks = ", ".join(f"{1000 * s:.1f}" for s in weightless_sink())
     print(f"Hopper: weightless, full thigh torque: the centre of mass sinks {sinks} mm over 4 steps")
+    rebounds = ", ".join(f"{share:.3f}" for share in toe_rebound())
+    print(f"Hopper: a landing toe's speed out of the ground, per its depth per sub-step, from 4 drop heights: {rebounds}")
+    arrival = ", ".join(f"{past:.4f}" for past in limit_arrival())
+    print(f"HalfCheetah: back foot driven into its lower limit, past it after steps 1-3: {arrival} rad")
 
 
 if __name__ == "__main__":

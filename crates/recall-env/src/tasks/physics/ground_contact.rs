@@ -54,10 +54,10 @@ impl PhysicsHooks for BulletManifolds {
         let within_reach =
             points.iter().filter(|point| point.dist <= reach).fold(0, |mask, point| mask | feature(point));
         let mut kept = *rigid.user_data & within_reach;
-        if let Some(deepest) = points.iter().min_by(|a, b| a.dist.total_cmp(&b.dist)) {
-            if deepest.dist <= reach {
-                kept |= feature(deepest);
-            }
+        if let Some(deepest) = points.iter().min_by(|a, b| a.dist.total_cmp(&b.dist))
+            && deepest.dist <= reach
+        {
+            kept |= feature(deepest);
         }
         *rigid.user_data = kept;
         rigid.solver_contacts.retain(|contact| {
