@@ -11,8 +11,9 @@
 //! - the largest scaled joint position under full bang-bang torque, 300 steps from seed 3;
 //! - how long zero action keeps each walker up (seeds 0–4), and HalfCheetah's return with
 //!   zero action (seeds 0–2);
-//! - a limp Hopper dropped from its zero pose: where its foot touches the ground and with
-//!   what normal force, and the foot's velocity, after each step from the landing on.
+//! - a limp Hopper dropped from its zero pose: where its foot touches the ground, with
+//!   what normal force and at what slip (the foot's speed along x there), and the foot's
+//!   velocity, after each step from the landing on.
 
 use recall_env::Env;
 use recall_env::tasks::locomotion::{MAX_EPISODE_STEPS, Walker, WalkerDescription, episode, random_episodes};
@@ -127,9 +128,13 @@ fn hopper_landing() {
         if contacts.is_empty() {
             continue;
         }
-        let forces: Vec<String> =
-            contacts.iter().map(|(point, force)| format!("x {:.2} m {force:.1} N", point.x)).collect();
         let foot = body.robot.body(foot);
+        let forces: Vec<String> = contacts
+            .iter()
+            .map(|(point, force)| {
+                format!("x {:.2} m {force:.1} N slip {:+.3} m/s", point.x, foot.velocity_at_point(*point).x)
+            })
+            .collect();
         let (v, w) = (foot.linvel(), foot.angvel());
         steps.push(format!(
             "step {t}: {}; foot vx {:+.3} vz {:+.3} m/s, wy {:+.3} rad/s",

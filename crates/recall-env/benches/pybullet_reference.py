@@ -201,22 +201,31 @@ def foot_touches_at(gap):
     return bool(env.robot.feet_contact[0])
 
 
-def landing_forces():
-    """Contact points (x along the foot, normal force) in the first steps after a limp
-    Hopper dropped from the zero pose lands, and the foot's velocity after each."""
-    env = zero_pose_hopper()
+def foot_link(env):
+    """The Hopper's foot as PyBullet's body and link indices."""
     foot = env.robot.parts["foot"]
-    body, link = foot.bodies[foot.bodyIndex], foot.bodyPartIndex
+    return foot.bodies[foot.bodyIndex], foot.bodyPartIndex
+
+
+def landing_forces():
+    """Contact points (x along the foot, normal force, slip: the foot's speed along x at
+    the point) in the first steps after a limp Hopper dropped from the zero pose lands,
+    and the foot's velocity after each."""
+    env = zero_pose_hopper()
+    body, link = foot_link(env)
     sub_steps = env._p.getPhysicsEngineParameters()["numSubSteps"]
     steps = []
     for t in range(1, 10):
         env.step(np.zeros(3))
         points = env._p.getContactPoints(bodyA=body, linkIndexA=link)
         if points:
-            # PyBullet divides the last sub-step's impulse by the whole control step.
-            forces = ", ".join(f"x {p[5][0]:.2f} m {p[9] * sub_steps:.1f} N" for p in points)
             state = env._p.getLinkState(body, link, computeLinkVelocity=1)
-            (vx, _, vz), (_, wy, _) = state[6], state[7]
+            centre, (vx, _, vz), (_, wy, _) = state[0], state[6], state[7]
+            # PyBullet divides the last sub-step's impulse by the whole control step.
+            forces = ", ".join(
+                f"x {p[5][0]:.2f} m {p[9] * sub_steps:.1f} N slip {vx + wy * (p[5][2] - centre[2]):+.3f} m/s"
+                for p in points
+            )
             steps.append(f"step {t}: {forces}; foot vx {vx:+.3f} vz {vz:+.3f} m/s, wy {wy:+.3f} rad/s")
     return steps
 
@@ -267,8 +276,7 @@ def toe_rebound(lifts=(0.0, 0.01, 0.03, 0.06)):
         client.resetJointState(1, 1, lift, 0)  # the root's slide z
         sub_step = env.scene.timestep
         client.setPhysicsEngineParameter(fixedTimeStep=sub_step, numSubSteps=1)
-        foot = env.robot.parts["foot"]
-        body, link = foot.bodies[foot.bodyIndex], foot.bodyPartIndex
+        body, link = foot_link(env)
         for _ in range(100):
             client.stepSimulation()
             points = client.getContactPoints(bodyA=body, linkIndexA=link)

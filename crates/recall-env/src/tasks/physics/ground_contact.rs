@@ -147,7 +147,7 @@ impl PersistentQueryDispatcher<ContactManifoldData, ContactData> for CapsulesOnG
         manifolds: &mut Vec<ContactManifold>,
         _: &mut Option<ContactManifoldsWorkspace>,
     ) -> Result<(), Unsupported> {
-        if Self::split(g1, g2).is_none() || manifolds.first().is_some_and(|m| m.points.len() > MAX_FEATURE_POINTS) {
+        if Self::split(g1, g2).is_none() {
             return Err(Unsupported);
         }
         if manifolds.is_empty() {
