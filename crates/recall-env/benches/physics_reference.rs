@@ -13,7 +13,9 @@
 //!   zero action (seeds 0–2);
 //! - a limp Hopper dropped from its zero pose: where its foot touches the ground, with
 //!   what normal force and at what slip (the foot's speed along x there), and the foot's
-//!   velocity, after each step from the landing on.
+//!   velocity, after each step from the landing on;
+//! - how far HalfCheetah's back foot, started 0.05 rad inside its lower limit and driven
+//!   toward it with full torque, is past the limit after each of 3 steps.
 
 use recall_env::Env;
 use recall_env::tasks::locomotion::{MAX_EPISODE_STEPS, Walker, WalkerDescription, episode, random_episodes};
@@ -147,8 +149,26 @@ fn hopper_landing() {
     println!("Hopper: limp landing, contact points and normal forces: {}", steps.join("; "));
 }
 
+fn limit_arrival() {
+    let description = &half_cheetah::DESCRIPTION;
+    let mut body = (description.build)();
+    let foot = 2;
+    let [lower, _] = body.robot.joints[foot].limits.expect("a limited back foot");
+    body.robot.reset_joint(foot, lower + 0.05);
+    let mut efforts = vec![0.0; description.power_coefs.len()];
+    efforts[foot] = -description.power * description.power_coefs[foot];
+    let past: Vec<String> = (0..3)
+        .map(|_| {
+            body.robot.step(&efforts).expect("a finite state");
+            format!("{:.4}", lower - body.robot.joint_state(foot).0)
+        })
+        .collect();
+    println!("HalfCheetah: back foot driven into its lower limit, past it after steps 1-3: {} rad", past.join(", "));
+}
+
 fn main() {
     pendulum_drifts();
     walkers();
     hopper_landing();
+    limit_arrival();
 }

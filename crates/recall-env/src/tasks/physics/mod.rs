@@ -13,15 +13,20 @@
 //! multibody whose root body is dynamic a free 6-DoF root joint.
 //!
 //! Joint limits follow Bullet's rule (rapier is patched for it, `vendor/README.md`): a
-//! joint may reach its limit within a step but not pass it, a small overshoot is pushed
-//! back gently and a deep one, as a reset may leave, is left until the joint comes back.
+//! limit acts only on a joint that starts the sub-step at or past it, so a joint arriving
+//! at speed overshoots within the step; it then goes no further, a small overshoot is
+//! pushed back gently, and a deep one, as a reset may leave, is left until the joint
+//! comes back.
 //! Under full bang-bang torque PyBullet's Hopper, Walker2D and HalfCheetah reach 1.13,
-//! 1.10 and 1.25 of their half-ranges (scaled positions, pybullet 3.2.7), ours 1.07, 1.08
-//! and 1.19 (`benches/physics_reference.rs`).
+//! 1.10 and 1.25 of their half-ranges (scaled positions, pybullet 3.2.7), ours 1.17, 1.08
+//! and 1.24; HalfCheetah's back foot, driven into its lower limit from 0.05 rad inside,
+//! is 0.0150, 0.0062 and 0.0025 rad past it after steps 1–3 in both
+//! (`benches/physics_reference.rs`).
 //!
 //! Ground contacts follow Bullet's rules too: which points of a foot touch
 //! ([`BulletManifolds`]), how hard a penetration is pushed out ([`CONTACT_ERP`]) and how
-//! many iterations solve them ([`CONTACT_PGS_ITERATIONS`]); with rapier patched so that
+//! many iterations solve them ([`CONTACT_PGS_ITERATIONS`], each from zero impulses, after
+//! the limits, so a contact pushing a joint into its limit can win); with rapier patched so that
 //! friction on a planar robot's feet acts (`vendor/README.md`). A limp Hopper dropped on
 //! its foot lands, bounces and settles on its heel as PyBullet's, to a few per cent.
 
@@ -173,6 +178,8 @@ impl Robot {
         let parameters = &mut self.world.integration_parameters;
         parameters.num_internal_stabilization_iterations = 0;
         parameters.num_internal_pgs_iterations = CONTACT_PGS_ITERATIONS;
+        // Bullet starts a multibody's contact impulses from zero at every sub-step.
+        parameters.warmstart_coefficient = 0.0;
         // rapier's push-out per sub-step is ω h / (ω h + 2ζ): with ζ = 1 the constraint is
         // stiff (its softness, 0.3% of the impulse, is negligible) and ω h = 2ζ e / (1 − e).
         let damping_ratio = 1.0;
