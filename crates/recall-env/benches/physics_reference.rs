@@ -4,6 +4,8 @@
 //! - the pendulums' largest energy change with no push (the hinges at 0.15 rad, or 0.1 and
 //!   −0.1 rad, for 20 or 15 control steps), for 1 to 4 solver iterations, in joules and as
 //!   a share of the energy tests' scale (`m g l` of a pole);
+//! - how far InvertedPendulum's cart, pushed with full force from the centre, goes past
+//!   the end of its rail, and where it is after 40 steps;
 //! - each walker's total mass;
 //! - the mean return and length of 10 episodes of uniform random actions (seeds 0–9),
 //!   and each reward term's mean per step over them (electricity with stall, as PyBullet's
@@ -82,6 +84,21 @@ fn bang_bang_overshoot(description: &'static WalkerDescription, period: usize) -
         }
     }
     largest
+}
+
+fn cart_push() {
+    let mut robot = inverted_pendulum::build();
+    let slider = 0;
+    let mut furthest = 0.0f32;
+    for _ in 0..40 {
+        robot.step(&[inverted_pendulum::FORCE, 0.0]).expect("a finite state");
+        furthest = furthest.max(robot.joint_state(slider).0);
+    }
+    let (position, speed) = robot.joint_state(slider);
+    println!(
+        "InvertedPendulum: cart pushed with full force from the centre: furthest {furthest:.4} m; \
+         after 40 steps {position:.3} m at {speed:+.2} m/s"
+    );
 }
 
 fn walkers() {
@@ -168,6 +185,7 @@ fn limit_arrival() {
 
 fn main() {
     pendulum_drifts();
+    cart_push();
     walkers();
     hopper_landing();
     limit_arrival();

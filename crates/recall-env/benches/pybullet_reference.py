@@ -16,6 +16,8 @@ It prints, per task:
   zero action (seeds 0-2);
 - how much of its kinetic energy InvertedPendulum's pole keeps over 30 steps spinning
   at 5 rad/s in zero gravity, with Bullet's link damping and without;
+- how far InvertedPendulum's cart, pushed with full force from the centre, goes past the
+  end of its rail, and where it is after 40 steps;
 - Hopper's foot contact: whether a foot held still 5, 6, 7 and 15 mm above the ground
   counts as touching it, and where the normal force sits just after a limp drop lands;
 - how far a weightless Hopper's centre of mass sinks over 4 steps of full thigh torque
@@ -151,6 +153,21 @@ def spin_down(link_damping):
         client.stepSimulation()
         energies.append(mechanical_energy(client, body, gravity=0.0))
     return energies[30] / energies[0]
+
+
+def cart_push(steps=40):
+    """InvertedPendulum's cart pushed with full force from the centre (the pole upright,
+    both at rest): its furthest position, and its position and speed after `steps` steps."""
+    env = pendulums.InvertedPendulumBulletEnv()
+    env.seed(0)
+    env.reset()
+    env.robot.slider.reset_current_position(0, 0)
+    env.robot.j1.reset_current_position(0, 0)
+    furthest = 0.0
+    for _ in range(steps):
+        env.step([1.0])
+        furthest = max(furthest, env.robot.slider.current_position()[0])
+    return furthest, env.robot.slider.current_position()
 
 
 def bang_bang_overshoot(env, period):
@@ -321,6 +338,11 @@ def main():
     print(
         f"InvertedPendulum spinning at 5 rad/s without gravity keeps {spin_down(True):.3f} of its kinetic "
         f"energy over 30 steps, {spin_down(False):.3f} with the link damping set to zero"
+    )
+    furthest, (position, speed) = cart_push()
+    print(
+        f"InvertedPendulum: cart pushed with full force from the centre: furthest {furthest:.4f} m; "
+        f"after 40 steps {position:.3f} m at {speed:+.2f} m/s"
     )
     for name, (env_class, period) in WALKERS.items():
         env = env_class()

@@ -182,7 +182,7 @@ mod tests {
     fn random_actions_earn_a_return_in_the_documented_range() {
         // A random ant mostly stays up: +1 alive a step, minus electricity, stall and
         // joints-at-limit costs (the ankles start past their limits), with near-zero
-        // progress. Over 10 episodes ours returns 429 in 908 steps, PyBullet's 355 in 741
+        // progress. Over 10 episodes ours returns 421 in 909 steps, PyBullet's 355 in 741
         // (`benches/physics_reference.rs`, pybullet_reference.py). Documented range for the
         // mean of 3 episodes: [-500, 1000].
         let random = checks::random_episodes(&DESCRIPTION, 3);

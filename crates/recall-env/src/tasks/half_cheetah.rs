@@ -226,7 +226,7 @@ mod tests {
 
     #[test]
     fn joint_limits_hold_under_full_torque() {
-        // PyBullet's cheetah reaches 1.25 in scaled position under this policy; ours 1.24
+        // PyBullet's cheetah reaches 1.25 in scaled position under this policy; ours 1.23
         // (`benches/physics_reference.rs` prints both).
         checks::limits_hold(&DESCRIPTION, 0.3, |t| vec![if (t / 10) % 2 == 0 { 1.0 } else { -1.0 }; 6]);
     }
@@ -240,7 +240,7 @@ mod tests {
     fn random_actions_earn_a_return_in_the_documented_range() {
         // PyBullet's random HalfCheetah runs its 1 000 steps mostly on its knees, for
         // returns of −1 474 to −1 106 (mean −1 286 over 10 episodes, pybullet 3.2.7); ours
-        // about the same (mean −1 264, `benches/physics_reference.rs`). Documented range
+        // about the same (mean −1 242, `benches/physics_reference.rs`). Documented range
         // for the mean over 5 episodes: [−2 000, −500].
         let random = checks::random_episodes(&DESCRIPTION, 5);
         let (ret, length) = (random.mean_return, random.mean_length);

@@ -160,10 +160,10 @@ mod tests {
 
     #[test]
     fn joint_limits_hold_under_full_torque() {
-        // PyBullet's hopper reaches 1.13 in scaled position under this policy; ours 1.17
+        // PyBullet's hopper reaches 1.13 in scaled position under this policy; ours 1.07
         // (`benches/physics_reference.rs` prints both): the same limit rule (see
         // `vendor/README.md`) and the same 5 iterations.
-        checks::limits_hold(&DESCRIPTION, 0.2, |t| vec![if (t / 20) % 2 == 0 { 1.0 } else { -1.0 }; 3]);
+        checks::limits_hold(&DESCRIPTION, 0.15, |t| vec![if (t / 20) % 2 == 0 { 1.0 } else { -1.0 }; 3]);
     }
 
     /// Hopper from its zero pose, with `efforts` (N·m) on the joints for `steps` control
@@ -230,8 +230,8 @@ mod tests {
     #[test]
     fn random_actions_earn_a_return_in_the_documented_range() {
         // Random torques topple the hopper within about fifteen steps: PyBullet's does in
-        // 9.5 on average, for a return of 19.6 (10 episodes, pybullet 3.2.7), ours in 14.7,
-        // for 20.5 (`benches/physics_reference.rs`). Most of that return is progress earned
+        // 9.5 on average, for a return of 19.6 (10 episodes, pybullet 3.2.7), ours in 14.6,
+        // for 21.3 (`benches/physics_reference.rs`). Most of that return is progress earned
         // by leaning back (see `TrackedPoint`). Documented ranges for the mean of 10
         // episodes: return [5, 40], length [5, 20] steps.
         let random = checks::random_episodes(&DESCRIPTION, 10);

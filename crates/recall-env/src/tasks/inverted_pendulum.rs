@@ -216,12 +216,24 @@ mod tests {
     }
 
     #[test]
-    fn the_slider_limit_holds_under_a_full_push() {
+    fn the_slider_limit_stops_a_full_push_as_pybullets() {
+        // PyBullet's cart, pushed with full force from the centre, hits the end of its
+        // ±1 m rail at 2.6 m/s, ends that step 1.0331 m out, and is pushed back in:
+        // 1.017 m at −0.26 m/s three steps later (pybullet_reference.py).
         let mut robot = build();
-        for _ in 0..200 {
+        let mut furthest = 0.0f32;
+        for t in 1..=200 {
             robot.step(&[FORCE, 0.0]).unwrap();
-            assert!(robot.joint_state(SLIDER).0 < 1.02, "the cart left its ±1 m rail");
+            let (position, speed) = robot.joint_state(SLIDER);
+            furthest = furthest.max(position);
+            if t == 37 {
+                assert!(
+                    (position - 1.017).abs() < 0.002 && (speed + 0.26).abs() < 0.02,
+                    "at {position} m, {speed} m/s"
+                );
+            }
         }
+        assert!((furthest - 1.0331).abs() < 0.001, "the cart went {furthest} m out");
     }
 
     #[test]

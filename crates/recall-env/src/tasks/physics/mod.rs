@@ -18,15 +18,15 @@
 //! pushed back gently, and a deep one, as a reset may leave, is left until the joint
 //! comes back.
 //! Under full bang-bang torque PyBullet's Hopper, Walker2D and HalfCheetah reach 1.13,
-//! 1.10 and 1.25 of their half-ranges (scaled positions, pybullet 3.2.7), ours 1.17, 1.08
-//! and 1.24; HalfCheetah's back foot, driven into its lower limit from 0.05 rad inside,
+//! 1.10 and 1.25 of their half-ranges (scaled positions, pybullet 3.2.7), ours 1.07, 1.08
+//! and 1.23; HalfCheetah's back foot, driven into its lower limit from 0.05 rad inside,
 //! is 0.0150, 0.0062 and 0.0025 rad past it after steps 1–3 in both
 //! (`benches/physics_reference.rs`).
 //!
 //! Ground contacts follow Bullet's rules too: which points of a foot touch
 //! ([`BulletManifolds`]), how hard a penetration is pushed out ([`CONTACT_ERP`]) and how
-//! many iterations solve them ([`CONTACT_PGS_ITERATIONS`], each from zero impulses, after
-//! the limits, so a contact pushing a joint into its limit can win); with rapier patched so that
+//! many iterations solve them ([`PGS_ITERATIONS`], each from zero impulses, after the
+//! limits, so a contact pushing a joint into its limit can win); with rapier patched so that
 //! friction on a planar robot's feet acts (`vendor/README.md`). A limp Hopper dropped on
 //! its foot lands, bounces and settles on its heel as PyBullet's, to a few per cent.
 
@@ -64,10 +64,10 @@ const FRICTION: f32 = 0.8;
 /// push-out back out of the velocity) made a landing foot stop dead where PyBullet's
 /// bounces.
 const CONTACT_ERP: f32 = 0.9;
-/// PyBullet's walkers solve their contacts with 5 iterations (`numSolverIterations`).
-/// With fewer, a foot landing on one end overturns: the other end's push-out drives the
-/// first end into the ground.
-const CONTACT_PGS_ITERATIONS: usize = 5;
+/// PyBullet's tasks solve their constraints with 5 iterations (`numSolverIterations`).
+/// With fewer, a walker's foot landing on one end overturns: the other end's push-out
+/// drives the first end into the ground.
+const PGS_ITERATIONS: usize = 5;
 
 /// Bullet's collision margin around a link's geoms (m), which grows the box its inertia
 /// and its contact reach are taken from.
@@ -153,6 +153,12 @@ impl Robot {
         let mut world = PhysicsWorld { gravity: Vector::new(0.0, 0.0, -GRAVITY), ..PhysicsWorld::default() };
         world.integration_parameters.dt = control_dt / sub_steps as f32;
         world.integration_parameters.num_solver_iterations = solver_iterations;
+        // Bullet's multibody solve: `PGS_ITERATIONS` iterations from zero impulses (no
+        // warm start), and no stabilization pass, so what a limit or a contact pushes out
+        // stays in the velocity.
+        world.integration_parameters.num_internal_pgs_iterations = PGS_ITERATIONS;
+        world.integration_parameters.warmstart_coefficient = 0.0;
+        world.integration_parameters.num_internal_stabilization_iterations = 0;
         Self {
             world,
             sub_steps,
@@ -163,9 +169,8 @@ impl Robot {
         }
     }
 
-    /// The plane `z = 0`, touched as in Bullet: through [`BulletManifolds`], and with
-    /// the push-out of [`CONTACT_ERP`] kept (no stabilization pass), solved in
-    /// [`CONTACT_PGS_ITERATIONS`]. Its manifolds with capsules are [`CapsulesOnGround`]'s.
+    /// The plane `z = 0`, touched as in Bullet: through [`BulletManifolds`], with a
+    /// push-out of [`CONTACT_ERP`]. Its manifolds with capsules are [`CapsulesOnGround`]'s.
     pub fn add_ground(&mut self) {
         let plane = ColliderBuilder::halfspace(Unit::new_unchecked(Vector::Z))
             .friction(FRICTION)
@@ -176,10 +181,6 @@ impl Robot {
         self.ground = Some(self.world.insert_collider(plane, None));
         self.world.narrow_phase.set_query_dispatcher(CapsulesOnGround.chain(DefaultQueryDispatcher));
         let parameters = &mut self.world.integration_parameters;
-        parameters.num_internal_stabilization_iterations = 0;
-        parameters.num_internal_pgs_iterations = CONTACT_PGS_ITERATIONS;
-        // Bullet starts a multibody's contact impulses from zero at every sub-step.
-        parameters.warmstart_coefficient = 0.0;
         // rapier's push-out per sub-step is ω h / (ω h + 2ζ): with ζ = 1 the constraint is
         // stiff (its softness, 0.3% of the impulse, is negligible) and ω h = 2ζ e / (1 − e).
         let damping_ratio = 1.0;
