@@ -230,8 +230,8 @@ mod tests {
     #[test]
     fn random_actions_earn_a_return_in_the_documented_range() {
         // Random torques topple the hopper within about fifteen steps: PyBullet's does in
-        // 9.5 on average, for a return of 19.6 (10 episodes, pybullet 3.2.7), ours in 14.6,
-        // for 21.3 (`benches/physics_reference.rs`). Most of that return is progress earned
+        // 9.5 on average, for a return of 19.6 (10 episodes, pybullet 3.2.7), ours in 14.9,
+        // for 21.5 (`benches/physics_reference.rs`). Most of that return is progress earned
         // by leaning back (see `TrackedPoint`). Documented ranges for the mean of 10
         // episodes: return [5, 40], length [5, 20] steps.
         let random = checks::random_episodes(&DESCRIPTION, 10);

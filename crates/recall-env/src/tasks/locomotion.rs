@@ -109,9 +109,10 @@ impl TrackedPoint {
         [at_pivot, at_pivot, at_pivot, Self::centre_of(robot, torso)]
     }
 
+    /// Where PyBullet reports the point after a step (see [`Robot::reported_pose`]).
     fn position(&self, robot: &Robot) -> Vector {
         match self.body {
-            Some(body) => robot.body(body).position().transform_point(self.local),
+            Some(body) => robot.reported_pose(body).transform_point(self.local),
             None => self.local,
         }
     }
@@ -199,13 +200,15 @@ impl RewardTerms {
     }
 }
 
-/// Where the walker stands.
+/// Where the walker stands. All but `centre_x` are where PyBullet reports them, from its
+/// links' poses at the start of the last sub-step (`Robot::reported_pose`).
 struct Placement {
     /// PyBullet's `body_xyz` x and y, for the potential and the heading.
     x: f32,
     y: f32,
-    /// The mean x of the links' centres of mass, for the distance.
+    /// The mean x of the links' centres of mass, where they are, for the distance.
     centre_x: f32,
+    /// The torso's centre of mass's height, and the torso's roll, pitch and yaw.
     z: f32,
     rpy: [f32; 3],
 }
@@ -271,13 +274,14 @@ impl Walker {
         let tracked = body.tracked.iter().map(|point| point.position(&body.robot)).sum::<Vector>();
         let centres = body.parts.iter().map(|&part| body.robot.body(part).center_of_mass().x).sum::<f32>();
         let mean = tracked / body.tracked.len() as f32;
-        let torso = body.robot.body(body.torso);
+        let torso = body.robot.reported_pose(body.torso);
+        let torso_centre = body.robot.body(body.torso).mass_properties().local_mprops.local_com;
         Placement {
             x: mean.x,
             y: mean.y,
             centre_x: centres / body.parts.len() as f32,
-            z: torso.center_of_mass().z,
-            rpy: roll_pitch_yaw(torso.rotation()),
+            z: torso.transform_point(torso_centre).z,
+            rpy: roll_pitch_yaw(&torso.rotation),
         }
     }
 
@@ -559,16 +563,22 @@ pub mod checks {
 
     /// Moving forward earns progress of about the speed per step (potential is distance
     /// over the control step), moving backward loses it. A shove moves every tracked point
-    /// but the floor, so the progress times the control step is the distance reported
-    /// times the share of PyBullet's points that move, with the same sign.
+    /// but the floor, and PyBullet reports a link where it was at the start of the last
+    /// sub-step (`Robot::reported_pose`), so the first step's progress times the control
+    /// step is about the distance reported times the share of PyBullet's points that
+    /// move, times 3 of the 4 sub-steps, with the same sign (within 10%: the Ant's torso,
+    /// its multibody's base, is reported where it is, so its progress is 8% more).
     pub fn forward_beats_backward(description: &'static WalkerDescription) {
         let ((forward, ahead), (backward, behind)) =
             (progress_after_shove(description, 1.0), progress_after_shove(description, -1.0));
         let points = (description.build)().tracked.len() as f64;
         for (progress, distance) in [(forward, ahead), (backward, behind)] {
-            let expected = f64::from(distance) * (points - 1.0) / points;
+            let expected = 0.75 * f64::from(distance) * (points - 1.0) / points;
             let moved = progress * f64::from(CONTROL_DT);
-            assert!((moved - expected).abs() < 1e-4, "progress × dt {moved}, distance × moving share {expected}");
+            assert!(
+                (moved - expected).abs() < 0.1 * expected.abs(),
+                "progress × dt {moved}, 3/4 of distance × moving share {expected}"
+            );
         }
         assert!(forward > 0.5 && backward < -0.5, "progress forward {forward}, backward {backward}");
     }

@@ -112,7 +112,7 @@ mod tests {
     #[test]
     fn random_actions_earn_a_return_in_the_documented_range() {
         // Random torques topple the walker within about fifteen steps: PyBullet's does in
-        // 14.0 on average, for a return of 16.7 (10 episodes, pybullet 3.2.7), ours in 14.4,
+        // 14.0 on average, for a return of 16.7 (10 episodes, pybullet 3.2.7), ours in 14.8,
         // for 17.0 (`benches/physics_reference.rs`). Documented ranges for the mean of 10
         // episodes: return [5, 40], length [7, 28] steps.
         let random = checks::random_episodes(&DESCRIPTION, 10);

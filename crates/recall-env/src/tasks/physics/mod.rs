@@ -140,6 +140,9 @@ struct Link {
     mass: f32,
     /// Principal moments of inertia about the body frame's axes.
     moments: Vector,
+    /// The pose at the start of the last sub-step: Bullet's cached link frame, which
+    /// PyBullet reports (see [`Robot::reported_pose`]).
+    cached_frame: Pose,
 }
 
 /// A capsule between two points given in the owning body's frame.
@@ -233,7 +236,8 @@ impl Robot {
         // rapier would otherwise take in the additional mass only at the first step.
         let PhysicsWorld { bodies, colliders, .. } = &mut self.world;
         bodies[body].recompute_mass_properties_from_colliders(colliders);
-        self.links.push(Link { body, mass, moments });
+        let cached_frame = *self.world.bodies[body].position();
+        self.links.push(Link { body, mass, moments, cached_frame });
         BodyPart { body, collider }
     }
 
@@ -328,6 +332,7 @@ impl Robot {
         // body; rapier otherwise starts it at the origin.
         multibody.forward_kinematics(&self.world.bodies, true);
         multibody.update_rigid_bodies(&mut self.world.bodies, true);
+        self.cache_link_frames();
     }
 
     /// `(position, velocity)` of joint `i`.
@@ -338,7 +343,10 @@ impl Robot {
     /// One control step: `efforts[i]` (N·m or N) held on joint `i` for every sub-step.
     /// Fails if the simulator produced a non-finite state.
     pub fn step(&mut self, efforts: &[f32]) -> Result<(), &'static str> {
-        for _ in 0..self.sub_steps {
+        for sub_step in 0..self.sub_steps {
+            if sub_step + 1 == self.sub_steps {
+                self.cache_link_frames();
+            }
             self.apply_efforts(efforts);
             self.world.step_with_events(&self.contacts, &());
             if !self.world.quarantine().is_empty() {
@@ -347,6 +355,28 @@ impl Robot {
             self.refresh_link_velocities();
         }
         Ok(())
+    }
+
+    /// Where PyBullet reports `body` after a step. Bullet refreshes a link's cached frame
+    /// before it integrates a sub-step, and `getLinkState` returns that frame unless asked
+    /// to recompute it (`computeForwardKinematics`, which PyBullet's tasks leave off): so
+    /// a link is reported where it was at the start of the last sub-step (HalfCheetah's
+    /// torso falling at 1.6 m/s, 6.6 mm above where it is; pybullet 3.2.7). The
+    /// multibody's base, read with `getBasePositionAndOrientation`, is reported where it is.
+    pub fn reported_pose(&self, body: RigidBodyHandle) -> Pose {
+        let current = *self.body(body).position();
+        let (multibody, _) = self.world.multibody_joints.get(self.multibody_joint()).expect("joint in the world");
+        if multibody.root().rigid_body_handle() == body {
+            return current;
+        }
+        self.links.iter().find(|link| link.body == body).map_or(current, |link| link.cached_frame)
+    }
+
+    /// Keeps every link's pose as its cached frame (see [`Robot::reported_pose`]).
+    fn cache_link_frames(&mut self) {
+        for link in &mut self.links {
+            link.cached_frame = *self.world.bodies[link.body].position();
+        }
     }
 
     /// A joint of the robot's one multibody, to reach the multibody by.
