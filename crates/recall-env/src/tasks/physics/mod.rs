@@ -236,7 +236,7 @@ impl Robot {
         // rapier would otherwise take in the additional mass only at the first step.
         let PhysicsWorld { bodies, colliders, .. } = &mut self.world;
         bodies[body].recompute_mass_properties_from_colliders(colliders);
-        let cached_frame = *self.world.bodies[body].position();
+        let cached_frame = *bodies[body].position();
         self.links.push(Link { body, mass, moments, cached_frame });
         BodyPart { body, collider }
     }
