@@ -62,6 +62,7 @@ fn a_tiny_grid_runs_resumes_and_gives_a_table_plots_and_evaluations() {
     for run in RUNS {
         let run_dir = grid.join(run);
         assert!(run_dir.join("done").is_file() && run_dir.join("train.log").is_file(), "{run} finished");
+        assert!(run_dir.join("eval.jsonl").is_file(), "{run} was evaluated as the grid's [eval] asks");
         assert_eq!(std::fs::read_to_string(run_dir.join("progress.txt")).unwrap().lines().count(), 4, "3 epochs");
     }
 
@@ -73,6 +74,14 @@ fn a_tiny_grid_runs_resumes_and_gives_a_table_plots_and_evaluations() {
     let (_, stderr) = succeeded(&recall(&["experiment", CI_GRID, "--jobs", "2", "--out", grid_arg], dir));
     assert!(stderr.contains("8 runs, 6 finished, 2 to run"), "{stderr}");
     assert!(RUNS[..2].iter().all(|r| grid.join(r).join("done").is_file()));
+    // A finished run without its stored evaluations is evaluated, not trained again.
+    std::fs::remove_file(grid.join(RUNS[3]).join("eval.jsonl")).unwrap();
+    let (_, stderr) = succeeded(&recall(&["experiment", CI_GRID, "--out", grid_arg], dir));
+    assert!(
+        stderr.contains("8 runs, 8 finished, 0 to run") && stderr.contains("1 finished runs have no stored"),
+        "{stderr}"
+    );
+    assert!(grid.join(RUNS[3]).join("eval.jsonl").is_file());
     for (path, time) in untouched {
         assert_eq!(modified(&path), time, "{} was not run again", path.display());
     }
@@ -164,6 +173,25 @@ fn a_tiny_grid_runs_resumes_and_gives_a_table_plots_and_evaluations() {
     let checkpoint = grid.join(RUNS[1]).join("checkpoints/latest.safetensors");
     let error = failed(&recall(&["eval", checkpoint.to_str().unwrap(), "--task", "POMDP-RV"], dir));
     assert!(error.contains("observation and action sizes") && error.contains("nothing to evaluate"), "{error}");
+
+    // The evaluations the grid stored are these, and draw the same figures without a checkpoint.
+    for run in RUNS {
+        std::fs::remove_dir_all(grid.join(run).join("checkpoints")).unwrap();
+    }
+    let (stdout, _) = succeeded(&recall(&["eval", grid_arg, "--stored", "--json", "--out", "stored"], dir));
+    let stored: Vec<Value> = stdout.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let key =
+        |l: &Value| format!("{} {} {} {} {}", l["run_dir"], l["task"], l["history_length"], l["returns"], l["mean"]);
+    let (mut fresh, mut stored): (Vec<String>, Vec<String>) =
+        (lines.iter().map(key).collect(), stored.iter().map(key).collect());
+    fresh.sort();
+    stored.sort();
+    assert_eq!(stored, fresh);
+    for figure in ["stored-sensors.png", "stored-history.png"] {
+        png_size(&dir.join(figure));
+    }
+    let error = failed(&recall(&["eval", grid_arg, "--stored", "--tasks", "MDP"], dir));
+    assert!(error.contains("cannot be used with"), "{error}");
 }
 
 /// A run directory with a `config.json` and a progress table of (steps, test return) rows.

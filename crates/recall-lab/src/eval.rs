@@ -3,6 +3,11 @@
 //! and with another history length (Fig. 7). The agent is rebuilt from its run
 //! directory's `config.toml` and `checkpoints/latest.safetensors`.
 //!
+//! A grid with an `[eval]` table ([`EvalPlan`]) evaluates each run as soon as it is
+//! trained and stores the evaluations in the run directory ([`STORED_EVALUATIONS`], one
+//! JSON object per line), so the figures can be drawn from them ([`read_stored`]) where
+//! the checkpoints are not kept, e.g. from run directories kept in the repository.
+//!
 //! What can be evaluated where: the observation and action sizes must match the
 //! training task's (so POMDP-RV, which drops entries, only meets POMDP-RV, as in the
 //! paper); LSTM-TD3 reads a history of any length, TD3-OW only the window it was trained
@@ -17,14 +22,16 @@ use recall_config::{Algorithm, RunConfig};
 use recall_env::{SensorModel, TaskId, TaskSpec, build};
 use recall_train::EpisodeRunner;
 use recall_train::seeds::{Seeds, Stream};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::runs::find_run_dirs;
 use crate::table::csv_field;
-use crate::{LabError, mean_std};
+use crate::{LabError, mean_std, read_file, write_file};
 
 /// Where a run directory keeps the agent that is evaluated.
 pub const CHECKPOINT: &str = "checkpoints/latest.safetensors";
+/// Where a grid stores a run's evaluations, one JSON [`Evaluation`] per line.
+pub const STORED_EVALUATIONS: &str = "eval.jsonl";
 
 /// Where to evaluate: a whole task name, or a sensor model put on each run's own task.
 #[derive(Debug, Clone, PartialEq)]
@@ -114,6 +121,30 @@ impl TrainedAgent {
         }
     }
 
+    /// The combinations of `tasks` (none: the run's own task) and `history_lengths` (none:
+    /// the run's own length) the agent can run, and a line on each one it cannot.
+    pub fn combinations(&self, tasks: &[EvalTask], history_lengths: &[usize]) -> (Vec<(TaskId, usize)>, Vec<String>) {
+        let tasks: Vec<TaskId> = if tasks.is_empty() {
+            vec![self.config.task.clone()]
+        } else {
+            tasks.iter().map(|t| t.for_run(&self.config.task)).collect()
+        };
+        let own_length = [self.history_length()];
+        let lengths = if history_lengths.is_empty() { &own_length[..] } else { history_lengths };
+        let (mut runnable, mut skipped) = (Vec::new(), Vec::new());
+        for task in tasks {
+            for &length in lengths {
+                match self.incompatibility(&task, length) {
+                    Some(reason) => {
+                        skipped.push(format!("skipped {} on {task} with l = {length}: {reason}", self.dir.display()))
+                    }
+                    None => runnable.push((task.clone(), length)),
+                }
+            }
+        }
+        (runnable, skipped)
+    }
+
     /// `episodes` deterministic test episodes on `task` with a history of `history_length`,
     /// their reset seeds drawn from `seed`'s test-episode stream.
     pub fn evaluate(
@@ -165,8 +196,54 @@ pub fn find_trained_runs(paths: &[PathBuf]) -> Result<Vec<PathBuf>, LabError> {
     Ok(found)
 }
 
+/// What a grid's `[eval]` table asks of each of its runs once trained.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvalPlan {
+    /// Task versions or sensor models; none: the run's own task.
+    pub tasks: Vec<EvalTask>,
+    /// History lengths; none: the run's own.
+    pub history_lengths: Vec<usize>,
+    pub episodes: usize,
+    pub seed: u64,
+}
+
+impl EvalPlan {
+    /// Evaluates the trained run in `dir` on every combination it can run and stores the
+    /// evaluations there, in [`STORED_EVALUATIONS`]; returns how many were stored.
+    pub fn evaluate_and_store(&self, dir: &Path) -> Result<usize, LabError> {
+        let agent = TrainedAgent::load(dir)?;
+        let (combinations, _) = agent.combinations(&self.tasks, &self.history_lengths);
+        let mut lines = String::new();
+        for (task, history_length) in &combinations {
+            let evaluation = agent.evaluate(task, *history_length, self.episodes, self.seed)?;
+            lines += &serde_json::to_string(&evaluation).expect("an evaluation serializes");
+            lines.push('\n');
+        }
+        write_file(&dir.join(STORED_EVALUATIONS), lines)?;
+        Ok(combinations.len())
+    }
+}
+
+/// Every evaluation stored in run directories at or under `paths`, each named by the
+/// directory it was found in (wherever the run was when it was evaluated).
+pub fn read_stored(paths: &[PathBuf]) -> Result<Vec<Evaluation>, LabError> {
+    let mut evaluations = Vec::new();
+    for dir in find_run_dirs(paths, STORED_EVALUATIONS)? {
+        let path = dir.join(STORED_EVALUATIONS);
+        for (number, line) in read_file(&path)?.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+            let mut evaluation: Evaluation = serde_json::from_str(line).map_err(|e| LabError::RunDir {
+                dir: dir.clone(),
+                message: format!("line {} of {STORED_EVALUATIONS} is not an evaluation: {e}", number + 1),
+            })?;
+            evaluation.run_dir = dir.clone();
+            evaluations.push(evaluation);
+        }
+    }
+    Ok(evaluations)
+}
+
 /// One trained agent's test episodes on one task version and history length.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Evaluation {
     pub run_dir: PathBuf,
     pub algorithm: String,

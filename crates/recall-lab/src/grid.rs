@@ -12,6 +12,12 @@
 //!
 //! [sweep]  # any config key with a list of values; each value is a run of its own
 //! "algo.act_noise" = [0.1, 0.2]
+//!
+//! [eval]  # optional: evaluate each run once trained, into its eval.jsonl
+//! tasks = ["MDP", "POMDP-FLK(0.2)"]  # task versions or sensor models; default: its own
+//! history_lengths = [0, 1, 3, 5]     # default: its own
+//! episodes = 10                      # the default
+//! seed = 0                           # the default
 //! ```
 //!
 //! Every run is resolved (and so validated) here, before anything starts: a wrong key in
@@ -26,6 +32,7 @@ use recall_config::RunConfig;
 use recall_env::{SensorModel, TaskId};
 use serde::Deserialize;
 
+use crate::eval::{EvalPlan, EvalTask};
 use crate::{LabError, read_file};
 
 /// The grid file as written. Unknown keys are errors.
@@ -46,6 +53,40 @@ struct GridFile {
     /// Keys with a list of values each.
     #[serde(default)]
     sweep: toml::Table,
+    /// What every run is evaluated on once trained.
+    eval: Option<GridEval>,
+}
+
+/// The grid file's `[eval]` table as written.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct GridEval {
+    #[serde(default)]
+    tasks: Vec<String>,
+    #[serde(default)]
+    history_lengths: Vec<usize>,
+    #[serde(default = "default_eval_episodes")]
+    episodes: usize,
+    #[serde(default)]
+    seed: u64,
+}
+
+fn default_eval_episodes() -> usize {
+    10
+}
+
+impl GridEval {
+    fn plan(self) -> Result<EvalPlan, String> {
+        if self.episodes == 0 {
+            return Err("[eval] episodes must be at least 1".into());
+        }
+        let tasks = self
+            .tasks
+            .iter()
+            .map(|t| t.parse::<EvalTask>().map_err(|e| format!("in [eval] tasks: {e}")))
+            .collect::<Result<_, _>>()?;
+        Ok(EvalPlan { tasks, history_lengths: self.history_lengths, episodes: self.episodes, seed: self.seed })
+    }
 }
 
 /// Keys the grid sets itself, from its own lists.
@@ -63,6 +104,8 @@ pub struct RunPlan {
     pub overrides: Vec<String>,
     /// The resolved config, as the run directory's `config.toml` will hold it.
     pub config: RunConfig,
+    /// What the run is evaluated on once trained (the grid's `[eval]`).
+    pub eval: Option<EvalPlan>,
 }
 
 impl RunPlan {
@@ -109,13 +152,17 @@ pub fn expand(origin: &Path, base: &Path, text: &str) -> Result<Vec<RunPlan>, La
             "`{key}` comes from the grid's own lists (tasks, sensors, seeds), not from [set] or [sweep]"
         )));
     }
+    let eval = file.eval.map(GridEval::plan).transpose().map_err(error)?;
     let combinations = cross_product(&sweep);
     let mut plans = Vec::new();
     for seed in &file.seeds {
         for task in &tasks {
             for algo in &file.algos {
                 for swept in &combinations {
-                    plans.push(plan(&base.join(algo), &set, swept, task, *seed).map_err(|e| error(e.to_string()))?);
+                    let mut plan =
+                        plan(&base.join(algo), &set, swept, task, *seed).map_err(|e| error(e.to_string()))?;
+                    plan.eval.clone_from(&eval);
+                    plans.push(plan);
                 }
             }
         }
@@ -147,7 +194,7 @@ fn plan(
         config.exp_name = format!("{} [{}]", config.exp_name, values.join(", "));
         overrides.insert(overrides.len() - 2, format!("exp_name={}", toml::Value::String(config.exp_name.clone())));
     }
-    Ok(RunPlan { name: run_name(&config), algo_config: algo_config.to_path_buf(), overrides, config })
+    Ok(RunPlan { name: run_name(&config), algo_config: algo_config.to_path_buf(), overrides, config, eval: None })
 }
 
 /// Every task crossed with every sensor model, or the tasks as named without sensors.
@@ -284,6 +331,24 @@ mod tests {
     }
 
     #[test]
+    fn an_eval_table_goes_to_every_run_with_its_defaults() {
+        let dir = algos();
+        let grid = "algos = [\"td3.toml\", \"lstm.toml\"]\ntasks = [\"Pendulum\"]\nseeds = [0, 1]\n";
+        assert!(expand_text(dir.path(), grid).unwrap().iter().all(|p| p.eval.is_none()));
+        let with_eval =
+            format!("{grid}[eval]\ntasks = [\"POMDP-FLK(0.2)\", \"Pendulum/MDP\"]\nhistory_lengths = [0, 5]\n");
+        let expected = EvalPlan {
+            tasks: vec!["POMDP-FLK(0.2)".parse().unwrap(), "Pendulum/MDP".parse().unwrap()],
+            history_lengths: vec![0, 5],
+            episodes: 10,
+            seed: 0,
+        };
+        let plans = expand_text(dir.path(), &with_eval).unwrap();
+        assert_eq!(plans.len(), 4);
+        assert!(plans.iter().all(|p| p.eval.as_ref() == Some(&expected)));
+    }
+
+    #[test]
     fn swept_values_multiply_the_grid_and_name_the_runs() {
         let dir = algos();
         let text = r#"
@@ -321,6 +386,9 @@ mod tests {
         assert!(empty.unwrap_err().to_string().contains("`algos` is empty"));
         let both = "algos = [\"td3.toml\"]\ntasks = [\"Pendulum/MDP\"]\nsensors = [\"MDP\"]\nseeds = [0]\n";
         assert!(expand_text(dir.path(), both).unwrap_err().to_string().contains("name the task alone"));
+        assert!(message("[eval]\nepisodes = 0").contains("[eval] episodes must be at least 1"));
+        assert!(message("[eval]\ntasks = [\"POMDP-XYZ\"]").contains("in [eval] tasks"));
+        assert!(message("[eval]\nhistory_length = [1]").contains("unknown field `history_length`"));
         let twice = "algos = [\"td3.toml\", \"td3.toml\"]\ntasks = [\"Pendulum\"]\nseeds = [0]\n";
         assert!(expand_text(dir.path(), twice).unwrap_err().to_string().contains("share the directory"));
     }

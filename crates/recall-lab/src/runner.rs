@@ -7,6 +7,10 @@
 //! finished runs and starts every other one again from scratch, so a grid that was
 //! killed goes on where it stopped. A finished run whose `config.toml` differs from
 //! what the grid now asks for is an error, naming the keys, rather than a silent mix.
+//!
+//! A grid with an `[eval]` table evaluates each run after it trains, before marking it
+//! finished, and evaluates a finished run that has no stored evaluations yet (the table
+//! was added later).
 
 use std::collections::{BTreeSet, VecDeque};
 use std::fs::File;
@@ -18,6 +22,7 @@ use std::time::Instant;
 
 use recall_config::RunConfig;
 
+use crate::eval::STORED_EVALUATIONS;
 use crate::grid::{RunPlan, flatten};
 use crate::{LabError, write_file};
 
@@ -39,6 +44,8 @@ pub enum RunEvent<'a> {
 pub struct GridState<'a> {
     pub finished: Vec<&'a RunPlan>,
     pub to_run: Vec<&'a RunPlan>,
+    /// Finished runs the grid's `[eval]` asks of that have no stored evaluations.
+    pub to_evaluate: Vec<&'a RunPlan>,
 }
 
 /// How a grid run ended.
@@ -53,7 +60,7 @@ pub struct GridOutcome {
 /// Sorts the runs into finished and not, checking that every finished run has the config
 /// the grid asks for.
 pub fn state<'a>(plans: &'a [RunPlan], out_dir: &Path) -> Result<GridState<'a>, LabError> {
-    let mut state = GridState { finished: Vec::new(), to_run: Vec::new() };
+    let mut state = GridState { finished: Vec::new(), to_run: Vec::new(), to_evaluate: Vec::new() };
     for plan in plans {
         let dir = out_dir.join(&plan.name);
         if !dir.join(DONE_MARKER).exists() {
@@ -72,9 +79,19 @@ pub fn state<'a>(plans: &'a [RunPlan], out_dir: &Path) -> Result<GridState<'a>, 
                 ),
             });
         }
+        if plan.eval.is_some() && !dir.join(STORED_EVALUATIONS).exists() {
+            state.to_evaluate.push(plan);
+        }
         state.finished.push(plan);
     }
     Ok(state)
+}
+
+/// Evaluates a trained run as the grid's `[eval]` asks and stores the evaluations in its
+/// directory; nothing when the grid asks for none.
+pub fn evaluate(plan: &RunPlan, out_dir: &Path) -> Result<(), String> {
+    let Some(eval) = &plan.eval else { return Ok(()) };
+    eval.evaluate_and_store(&out_dir.join(&plan.name)).map(drop).map_err(|e| e.to_string())
 }
 
 /// Runs `plans` with the `recall` executable `program`, `jobs` at a time, reporting each
@@ -144,6 +161,7 @@ fn run_one(plan: &RunPlan, out_dir: &Path, program: &Path) -> Result<(), String>
     if !status.success() {
         return Err(format!("recall train {status}; see {}", log_path.display()));
     }
+    evaluate(plan, out_dir)?;
     let marker = format!("finished in {:.1} s\n", started.elapsed().as_secs_f64());
     write_file(&dir.join(DONE_MARKER), marker).map_err(|e| e.to_string())
 }

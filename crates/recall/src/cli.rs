@@ -174,6 +174,10 @@ pub struct EvalArgs {
     /// Also write <OUT>.csv and the figures <OUT>-sensors and <OUT>-history (PNG and SVG).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Run nothing: read the evaluations a grid's `[eval]` stored in the run directories
+    /// (`eval.jsonl`), e.g. of runs kept without their checkpoints.
+    #[arg(long, conflicts_with_all = ["tasks", "history_lengths", "episodes", "seed"])]
+    pub stored: bool,
 }
 
 #[derive(Debug, Subcommand)]

@@ -4,8 +4,9 @@
 //! length. Combinations an agent cannot run (another observation size, or a history
 //! length for a network without a memory) are skipped with the reason. Prints the mean
 //! over seeds of every combination, then every run's own. With `--out` it writes the
-//! evaluations as CSV and draws the paper's Fig. 6 and Fig. 7 from them. The logic is in
-//! `recall_lab::eval`.
+//! evaluations as CSV and draws the paper's Fig. 6 and Fig. 7 from them. `recall eval
+//! PATHS... --stored` does the same with the evaluations a grid's `[eval]` stored in its
+//! run directories, running none. The logic is in `recall_lab::eval`.
 
 use std::io::Write;
 use std::path::Path;
@@ -13,13 +14,33 @@ use std::path::Path;
 use indicatif::{ProgressBar, ProgressStyle};
 use recall_env::TaskId;
 use recall_lab::eval::{
-    EvalSummary, EvalTask, Evaluation, TrainedAgent, evaluations_csv, find_trained_runs, summarize,
+    EvalSummary, EvalTask, Evaluation, TrainedAgent, evaluations_csv, find_trained_runs, read_stored, summarize,
 };
 use recall_lab::plot::{CrossEvaluation, HistoryEvaluation};
 
 use crate::cli::EvalArgs;
 
 pub fn run(args: EvalArgs) -> anyhow::Result<()> {
+    let evaluations = if args.stored { read_stored(&args.paths)? } else { evaluate(&args)? };
+    // Files first: a reader that closes standard output early (`| head`) loses nothing.
+    if let Some(prefix) = &args.out {
+        write_outputs(&evaluations, prefix)?;
+    }
+    let mut out = std::io::stdout().lock();
+    if args.json {
+        for evaluation in &evaluations {
+            writeln!(out, "{}", serde_json::to_string(evaluation)?)?;
+        }
+    } else {
+        write!(out, "{}", over_seeds_markdown(&summarize(&evaluations)))?;
+        writeln!(out)?;
+        write!(out, "{}", markdown(&evaluations))?;
+    }
+    Ok(())
+}
+
+/// Every run × task × history length asked for, skipping with the reason what a run cannot do.
+fn evaluate(args: &EvalArgs) -> anyhow::Result<Vec<Evaluation>> {
     if args.episodes == 0 {
         anyhow::bail!("--episodes must be at least 1");
     }
@@ -28,21 +49,9 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         find_trained_runs(&args.paths)?.iter().map(|p| TrainedAgent::load(p)).collect::<Result<_, _>>()?;
     let mut jobs: Vec<(&TrainedAgent, TaskId, usize)> = Vec::new();
     for agent in &agents {
-        let tasks = if targets.is_empty() {
-            vec![agent.config.task.clone()]
-        } else {
-            targets.iter().map(|t| t.for_run(&agent.config.task)).collect()
-        };
-        let lengths =
-            if args.history_lengths.is_empty() { vec![agent.history_length()] } else { args.history_lengths.clone() };
-        for task in tasks {
-            for &length in &lengths {
-                match agent.incompatibility(&task, length) {
-                    Some(reason) => eprintln!("skipped {} on {task} with l = {length}: {reason}", agent.dir.display()),
-                    None => jobs.push((agent, task.clone(), length)),
-                }
-            }
-        }
+        let (runnable, skipped) = agent.combinations(&targets, &args.history_lengths);
+        skipped.iter().for_each(|line| eprintln!("{line}"));
+        jobs.extend(runnable.into_iter().map(|(task, length)| (agent, task, length)));
     }
     if jobs.is_empty() {
         anyhow::bail!("nothing to evaluate: every combination of run, task and history length was skipped");
@@ -56,21 +65,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         bar.inc(1);
     }
     bar.finish_and_clear();
-    // Files first: a reader that closes standard output early (`| head`) loses nothing.
-    if let Some(prefix) = &args.out {
-        write_outputs(&evaluations, prefix)?;
-    }
-    let mut out = std::io::stdout().lock();
-    if args.json {
-        for evaluation in &evaluations {
-            writeln!(out, "{}", serde_json::to_string(evaluation)?)?;
-        }
-    } else {
-        write!(out, "{}", over_seeds_markdown(&summarize(&evaluations)))?;
-        writeln!(out)?;
-        write!(out, "{}", markdown(&evaluations, args.episodes))?;
-    }
-    Ok(())
+    Ok(evaluations)
 }
 
 /// The table a paper shows: each combination's return, mean ± std over the runs (seeds)
@@ -89,20 +84,21 @@ fn over_seeds_markdown(summaries: &[EvalSummary]) -> String {
     out
 }
 
-fn markdown(evaluations: &[Evaluation], episodes: usize) -> String {
-    let mut out = format!(
-        "| run | algorithm | trained on | l trained | evaluated on | l evaluated | return (mean ± std over {episodes} episodes) |\n"
-    );
-    out += "| --- | --- | --- | --- | --- | --- | --- |\n";
+fn markdown(evaluations: &[Evaluation]) -> String {
+    let mut out =
+        "| run | algorithm | trained on | l trained | evaluated on | l evaluated | episodes | return (mean ± std over episodes) |\n"
+            .to_string();
+    out += "| --- | --- | --- | --- | --- | --- | --- | --- |\n";
     for e in evaluations {
         out += &format!(
-            "| {} | {} | {} | {} | {} | {} | {:.1} ± {:.1} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {:.1} ± {:.1} |\n",
             e.run_dir.display(),
             e.algorithm,
             e.trained_task,
             e.trained_history_length,
             e.task,
             e.history_length,
+            e.returns.len(),
             e.mean,
             e.std
         );

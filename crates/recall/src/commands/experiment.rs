@@ -1,7 +1,8 @@
 //! `recall experiment GRID [--jobs N] [--out DIR] [--dry-run]`: every run of a grid file
 //! (`configs/experiments/`), each a child `recall train`, `N` at a time, with a progress
 //! bar over the whole grid. Finished runs are skipped, so running it again after a kill
-//! continues the grid. The logic is in `recall_lab::{grid, runner}`.
+//! continues the grid. A grid with an `[eval]` table evaluates each run once trained (and
+//! finished runs not yet evaluated). The logic is in `recall_lab::{grid, runner}`.
 
 use std::collections::BTreeSet;
 use std::io::Write;
@@ -30,6 +31,12 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         args.jobs,
         out.display()
     );
+    if !state.to_evaluate.is_empty() && !args.dry_run {
+        eprintln!("{} finished runs have no stored evaluations yet; evaluating them", state.to_evaluate.len());
+        for plan in &state.to_evaluate {
+            runner::evaluate(plan, &out).map_err(|e| anyhow::anyhow!("evaluating {}: {e}", plan.name))?;
+        }
+    }
     if args.dry_run {
         let mut stdout = std::io::stdout().lock();
         for plan in &plans {
