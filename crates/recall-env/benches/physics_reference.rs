@@ -17,7 +17,11 @@
 //!   what normal force and at what slip (the foot's speed along x there), and the foot's
 //!   velocity, after each step from the landing on;
 //! - how far HalfCheetah's back foot, started 0.05 rad inside its lower limit and driven
-//!   toward it with full torque, is past the limit after each of 3 steps.
+//!   toward it with full torque, is past the limit after each of 3 steps;
+//! - HalfCheetah dropped from its model pose with zero action: how far above where it is
+//!   the torso's centre of mass is reported after each of 3 steps (PyBullet reports a
+//!   link where it was at the start of the last sub-step, `Robot::reported_pose`), beside
+//!   its downward speed times one sub-step.
 
 use recall_env::Env;
 use recall_env::tasks::locomotion::{MAX_EPISODE_STEPS, Walker, WalkerDescription, episode, random_episodes};
@@ -183,10 +187,33 @@ fn limit_arrival() {
     println!("HalfCheetah: back foot driven into its lower limit, past it after steps 1-3: {} rad", past.join(", "));
 }
 
+fn reported_frame_lag() {
+    let description = &half_cheetah::DESCRIPTION;
+    let mut body = (description.build)();
+    let sub_step = body.robot.world.integration_parameters.dt;
+    let centre = body.robot.body(body.torso).mass_properties().local_mprops.local_com;
+    let efforts = vec![0.0; description.power_coefs.len()];
+    let lags: Vec<String> = (0..3)
+        .map(|_| {
+            body.robot.step(&efforts).expect("a finite state");
+            let reported = body.robot.reported_pose(body.torso).transform_point(centre).z;
+            let torso = body.robot.body(body.torso);
+            let lag = reported - torso.center_of_mass().z;
+            format!("{:.2} ({:.2})", 1000.0 * lag, -1000.0 * torso.linvel().z * sub_step)
+        })
+        .collect();
+    println!(
+        "HalfCheetah: dropped with zero action, the torso reported above where it is after steps 1-3 \
+         (its downward speed times a sub-step): {} mm",
+        lags.join(", ")
+    );
+}
+
 fn main() {
     pendulum_drifts();
     cart_push();
     walkers();
     hopper_landing();
     limit_arrival();
+    reported_frame_lag();
 }

@@ -26,7 +26,9 @@ It prints, per task:
   actions (3 episodes);
 - every link's mass, principal moments of inertia and centre of mass in world
   coordinates just after a reset (`getDynamicsInfo`, `getLinkState`): the tasks' inertias
-  copy the moments.
+  copy the moments;
+- HalfCheetah's back foot driven into its lower limit, and HalfCheetah dropped with zero
+  action: how far above where it is the torso is reported after each of 3 steps.
 """
 import gym.envs.registration as registration
 import numpy as np
@@ -326,6 +328,27 @@ def limit_arrival(steps=3):
     return past
 
 
+def reported_frame_lag(steps=3):
+    """HalfCheetah from its model pose (every joint at zero) dropped with zero action: how
+    far above where it is the torso's centre of mass is reported after each step (mm).
+    getLinkState without computeForwardKinematics, as the tasks read it, returns the frame
+    Bullet cached before the last sub-step; beside it, the downward speed times a sub-step."""
+    env = locomotion.HalfCheetahBulletEnv()
+    env.seed(0)
+    env.reset()
+    for joint in env.robot.ordered_joints:
+        joint.reset_current_position(0, 0)
+    client, torso = env._p, env.robot.parts["torso"]
+    body, link = torso.bodies[torso.bodyIndex], torso.bodyPartIndex
+    lags = []
+    for _ in range(steps):
+        env.step(np.zeros(6))
+        reported = client.getLinkState(body, link)[0][2]
+        current = client.getLinkState(body, link, computeLinkVelocity=1, computeForwardKinematics=1)
+        lags.append((1000 * (reported - current[0][2]), -1000 * current[6][2] * env.scene.timestep))
+    return lags
+
+
 def main():
     for name, env_class, angles, steps in [
         ("InvertedPendulum", pendulums.InvertedPendulumBulletEnv, [0.15], 20),
@@ -369,6 +392,11 @@ def main():
     print(f"Hopper: a landing toe's speed out of the ground, per its depth per sub-step, from 4 drop heights: {rebounds}")
     arrival = ", ".join(f"{past:.4f}" for past in limit_arrival())
     print(f"HalfCheetah: back foot driven into its lower limit, past it after steps 1-3: {arrival} rad")
+    lags = ", ".join(f"{lag:.2f} ({fall:.2f})" for lag, fall in reported_frame_lag())
+    print(
+        "HalfCheetah: dropped with zero action, the torso reported above where it is after steps 1-3 "
+        f"(its downward speed times a sub-step): {lags} mm"
+    )
 
 
 if __name__ == "__main__":

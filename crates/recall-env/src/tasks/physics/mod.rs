@@ -360,9 +360,10 @@ impl Robot {
     /// Where PyBullet reports `body` after a step. Bullet refreshes a link's cached frame
     /// before it integrates a sub-step, and `getLinkState` returns that frame unless asked
     /// to recompute it (`computeForwardKinematics`, which PyBullet's tasks leave off): so
-    /// a link is reported where it was at the start of the last sub-step (HalfCheetah's
-    /// torso falling at 1.6 m/s, 6.6 mm above where it is; pybullet 3.2.7). The
-    /// multibody's base, read with `getBasePositionAndOrientation`, is reported where it is.
+    /// a link is reported where it was at the start of the last sub-step: HalfCheetah's
+    /// torso, dropped, 0.67, 1.33 and 2.00 mm above where it is after steps 1–3, its
+    /// downward speed times a sub-step, in pybullet 3.2.7 and here (`physics_reference`
+    /// and `pybullet_reference.py` print both). The multibody's base, read with `getBasePositionAndOrientation`, is reported where it is.
     pub fn reported_pose(&self, body: RigidBodyHandle) -> Pose {
         let current = *self.body(body).position();
         let (multibody, _) = self.world.multibody_joints.get(self.multibody_joint()).expect("joint in the world");
