@@ -363,7 +363,8 @@ impl Robot {
     /// a link is reported where it was at the start of the last sub-step: HalfCheetah's
     /// torso, dropped, 0.67, 1.33 and 2.00 mm above where it is after steps 1–3, its
     /// downward speed times a sub-step, in pybullet 3.2.7 and here (`physics_reference`
-    /// and `pybullet_reference.py` print both). The multibody's base, read with `getBasePositionAndOrientation`, is reported where it is.
+    /// and `pybullet_reference.py` print both). The multibody's base, read with
+    /// `getBasePositionAndOrientation`, is reported where it is.
     pub fn reported_pose(&self, body: RigidBodyHandle) -> Pose {
         let current = *self.body(body).position();
         let (multibody, _) = self.world.multibody_joints.get(self.multibody_joint()).expect("joint in the world");
