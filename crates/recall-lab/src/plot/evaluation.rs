@@ -55,13 +55,17 @@ pub struct CrossEvaluation<'a> {
 }
 
 impl<'a> CrossEvaluation<'a> {
-    /// `None` when no training task version was evaluated on two task versions or more.
+    /// One panel per training task version evaluated on two task versions or more (so not
+    /// POMDP-RV, whose smaller observation meets no other); `None` when there is none.
     pub fn new(summaries: &'a [EvalSummary]) -> Option<Self> {
         let own_length: Vec<&EvalSummary> =
             summaries.iter().filter(|s| s.history_length == s.trained_history_length).collect();
-        let compares =
-            own_length.iter().any(|a| own_length.iter().any(|b| a.trained_task == b.trained_task && a.task != b.task));
-        compares.then(|| Self { panels: Panels::new(own_length) })
+        let compared: Vec<&EvalSummary> = own_length
+            .iter()
+            .copied()
+            .filter(|a| own_length.iter().any(|b| a.trained_task == b.trained_task && a.task != b.task))
+            .collect();
+        (!compared.is_empty()).then(|| Self { panels: Panels::new(compared) })
     }
 
     pub fn save(&self, prefix: &Path) -> Result<Vec<PathBuf>, LabError> {
@@ -235,4 +239,36 @@ where
         PathElement::new(vec![(x - half_cap, high), (x + half_cap, high)], style),
     ])?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn summary(trained_task: &str, task: &str, history_length: usize) -> EvalSummary {
+        EvalSummary {
+            algorithm: "LSTM-TD3(5)".into(),
+            trained_task: trained_task.into(),
+            trained_history_length: 5,
+            task: task.into(),
+            history_length,
+            mean: 100.0,
+            std: 1.0,
+            runs: 3,
+        }
+    }
+
+    #[test]
+    fn the_cross_evaluation_draws_only_training_tasks_evaluated_on_two_versions() {
+        let summaries = [
+            summary("Pendulum/MDP", "Pendulum/MDP", 5),
+            summary("Pendulum/MDP", "Pendulum/POMDP-FLK(0.2)", 5),
+            summary("Pendulum/POMDP-RV", "Pendulum/POMDP-RV", 5),
+            summary("Pendulum/POMDP-RV", "Pendulum/POMDP-RV", 3),
+        ];
+        let figure = CrossEvaluation::new(&summaries).expect("the MDP run was evaluated on two versions");
+        assert_eq!(figure.panel_count(), 1);
+        assert!(CrossEvaluation::new(&summaries[2..]).is_none(), "POMDP-RV meets no other version");
+        assert!(HistoryEvaluation::new(&summaries[2..]).is_some(), "but it was evaluated with two lengths");
+    }
 }
