@@ -2,7 +2,10 @@
 //! replay server has closed the epoch and the evaluator has tested it. Update
 //! statistics are attributed to the epoch of the batches they used, training episodes
 //! to the epoch in which they ended — the single-process trainer's rows, rebuilt from
-//! the messages. Every metric also goes into the run's JSON-lines log.
+//! the messages. Every metric but the learner's per-update reports also goes into the
+//! run's JSON-lines log: those come 50 to a block (about 30 MB per 100 000 HalfCheetah
+//! steps), the progress table sums them up per epoch, and `recall/<run>/metrics/**`
+//! carries them to any subscriber.
 //!
 //! Once the learner has finished, the last epoch's test needs only its final parameters;
 //! if no test arrives for [`PATIENCE_AFTER_THE_LEARNER`], the recorder gives up with an error
@@ -125,7 +128,9 @@ pub fn record(
                 continue;
             }
         };
-        if let Some(dir) = run_dir.as_deref_mut() {
+        if let Some(dir) = run_dir.as_deref_mut()
+            && !matches!(metric.body, MetricBody::Updates { .. })
+        {
             dir.log(&serde_json::to_value(&metric)?)?;
         }
         match metric.body {

@@ -1,7 +1,7 @@
 //! A run's directory: `config.toml` (the resolved config, loadable as it is),
 //! `config.json` (Spinning Up's, with `exp_name`), `progress.txt` (tab-separated, one
-//! row per epoch), `metrics.jsonl` (one JSON object per epoch and per episode) and
-//! `checkpoints/`.
+//! row per epoch), `metrics.jsonl` (one JSON object per metric: epochs, episodes and, in
+//! a run over Zenoh, every role's reports but the per-update ones) and `checkpoints/`.
 
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
