@@ -209,8 +209,8 @@ pub struct EvalPlan {
 
 impl EvalPlan {
     /// Evaluates the trained run in `dir` on every combination it can run and stores the
-    /// evaluations there, in [`STORED_EVALUATIONS`]; returns how many were stored.
-    pub fn evaluate_and_store(&self, dir: &Path) -> Result<usize, LabError> {
+    /// evaluations there, in [`STORED_EVALUATIONS`].
+    pub fn evaluate_and_store(&self, dir: &Path) -> Result<(), LabError> {
         let agent = TrainedAgent::load(dir)?;
         let (combinations, _) = agent.combinations(&self.tasks, &self.history_lengths);
         let mut lines = String::new();
@@ -219,8 +219,7 @@ impl EvalPlan {
             lines += &serde_json::to_string(&evaluation).expect("an evaluation serializes");
             lines.push('\n');
         }
-        write_file(&dir.join(STORED_EVALUATIONS), lines)?;
-        Ok(combinations.len())
+        write_file(&dir.join(STORED_EVALUATIONS), lines)
     }
 }
 
@@ -329,6 +328,32 @@ mod tests {
         assert_eq!(whole.for_run(&trained).to_string(), "InvertedPendulum/MDP");
         let error = "Nope".parse::<EvalTask>().unwrap_err().to_string();
         assert!(error.contains("neither a task") && error.contains("unknown task `Nope`"), "{error}");
+    }
+
+    #[test]
+    fn stored_evaluations_are_read_back_and_a_bad_line_is_named() {
+        let tmp = tempfile::tempdir().unwrap();
+        let run = tmp.path().join("moved").join("run");
+        std::fs::create_dir_all(&run).unwrap();
+        let evaluation = Evaluation {
+            run_dir: PathBuf::from("where/it/was"),
+            algorithm: "TD3".into(),
+            seed: 2,
+            trained_task: "Pendulum/MDP".into(),
+            trained_history_length: 0,
+            task: "Pendulum/POMDP-RN(0.1)".into(),
+            history_length: 0,
+            returns: vec![-150.25, -170.5],
+            mean: -160.375,
+            std: 10.125,
+        };
+        let line = serde_json::to_string(&evaluation).unwrap();
+        std::fs::write(run.join(STORED_EVALUATIONS), format!("{line}\n\n")).unwrap();
+        let read = read_stored(&[tmp.path().to_path_buf()]).unwrap();
+        assert_eq!(read, [Evaluation { run_dir: run.clone(), ..evaluation }]);
+        std::fs::write(run.join(STORED_EVALUATIONS), format!("{line}\n{{\"mean\": 1}}\n")).unwrap();
+        let error = read_stored(&[tmp.path().to_path_buf()]).unwrap_err().to_string();
+        assert!(error.contains("line 2 of eval.jsonl is not an evaluation") && error.contains("moved"), "{error}");
     }
 
     #[test]

@@ -91,7 +91,7 @@ pub fn state<'a>(plans: &'a [RunPlan], out_dir: &Path) -> Result<GridState<'a>, 
 /// directory; nothing when the grid asks for none.
 pub fn evaluate(plan: &RunPlan, out_dir: &Path) -> Result<(), String> {
     let Some(eval) = &plan.eval else { return Ok(()) };
-    eval.evaluate_and_store(&out_dir.join(&plan.name)).map(drop).map_err(|e| e.to_string())
+    eval.evaluate_and_store(&out_dir.join(&plan.name)).map_err(|e| e.to_string())
 }
 
 /// Runs `plans` with the `recall` executable `program`, `jobs` at a time, reporting each
