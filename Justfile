@@ -42,3 +42,13 @@ physics-reference:
 pybullet-td3 TASK STEPS SEED:
     target/pybullet-venv/bin/python crates/recall-env/benches/pybullet_td3.py {{TASK}} --steps {{STEPS}} \
         --seed {{SEED}} --out runs/pybullet/td3-$(echo {{TASK}} | tr A-Z a-z)-{{STEPS}}-s{{SEED}}
+
+# A kept grid of the reproduction (docs/runs/README.md), e.g. `just grid inverted-pendulum-40k`:
+# runs what is not finished, two at a time, into docs/runs/<grid>.
+grid NAME:
+    cargo run --release -- experiment configs/experiments/{{NAME}}.toml --jobs 2 --out docs/runs/{{NAME}}
+
+# Stages the finished runs of the kept grids for a commit (a run still going has no `done`
+# and would start again from scratch in the next checkout anyway).
+keep-runs:
+    for run in docs/runs/*/*/; do if [ -f "$run/done" ]; then git add "$run"; fi; done
