@@ -159,10 +159,8 @@ pub fn expand(origin: &Path, base: &Path, text: &str) -> Result<Vec<RunPlan>, La
         for task in &tasks {
             for algo in &file.algos {
                 for swept in &combinations {
-                    let mut plan =
-                        plan(&base.join(algo), &set, swept, task, *seed).map_err(|e| error(e.to_string()))?;
-                    plan.eval.clone_from(&eval);
-                    plans.push(plan);
+                    let plan = plan(&base.join(algo), &set, swept, task, *seed, &eval);
+                    plans.push(plan.map_err(|e| error(e.to_string()))?);
                 }
             }
         }
@@ -183,6 +181,7 @@ fn plan(
     swept: &[(String, toml::Value)],
     task: &TaskId,
     seed: u64,
+    eval: &Option<EvalPlan>,
 ) -> Result<RunPlan, LabError> {
     let assignment = |(key, value): &(String, toml::Value)| format!("{key}={value}");
     let mut overrides: Vec<String> = set.iter().chain(swept).map(assignment).collect();
@@ -194,7 +193,8 @@ fn plan(
         config.exp_name = format!("{} [{}]", config.exp_name, values.join(", "));
         overrides.insert(overrides.len() - 2, format!("exp_name={}", toml::Value::String(config.exp_name.clone())));
     }
-    Ok(RunPlan { name: run_name(&config), algo_config: algo_config.to_path_buf(), overrides, config, eval: None })
+    let algo_config = algo_config.to_path_buf();
+    Ok(RunPlan { name: run_name(&config), algo_config, overrides, config, eval: eval.clone() })
 }
 
 /// Every task crossed with every sensor model, or the tasks as named without sensors.
