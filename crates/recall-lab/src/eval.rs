@@ -30,6 +30,8 @@ use crate::{LabError, mean_std, read_file, write_file};
 
 /// Where a run directory keeps the agent that is evaluated.
 pub const CHECKPOINT: &str = "checkpoints/latest.safetensors";
+/// Test episodes per evaluation unless asked otherwise (`recall eval`, a grid's `[eval]`).
+pub const DEFAULT_EPISODES: usize = 10;
 /// Where a grid stores a run's evaluations, one JSON [`Evaluation`] per line.
 pub const STORED_EVALUATIONS: &str = "eval.jsonl";
 

@@ -72,7 +72,7 @@ struct GridEval {
 }
 
 fn default_eval_episodes() -> usize {
-    10
+    crate::eval::DEFAULT_EPISODES
 }
 
 impl GridEval {

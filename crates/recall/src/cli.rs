@@ -163,7 +163,7 @@ pub struct EvalArgs {
     #[arg(long = "history-length", visible_alias = "history-lengths", value_delimiter = ',')]
     pub history_lengths: Vec<usize>,
     /// Deterministic test episodes per evaluation.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = recall_lab::eval::DEFAULT_EPISODES)]
     pub episodes: usize,
     /// Seeds the episodes' start states and sensor noise.
     #[arg(long, default_value_t = 0)]
