@@ -69,6 +69,9 @@ pub struct UpdateReport {
     pub act_memory_range: Option<(f32, f32)>,
     pub q1_memory_range: Option<(f32, f32)>,
     pub q2_memory_range: Option<(f32, f32)>,
+    /// The share of the actor batch's action entries within 1% of a bound (ActSaturation),
+    /// when the actor was updated: near 1, the `tanh` passes almost no gradient.
+    pub act_saturation: Option<f32>,
     /// SAC: mean `-log π(ã|o)` of the policy samples.
     pub entropy: Option<f32>,
     /// SAC: the entropy coefficient used.

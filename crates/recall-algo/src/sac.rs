@@ -148,6 +148,7 @@ impl Sac {
         report.loss_pi = Some(loss_pi_value);
         let log_p = pi.log_prob.detach();
         report.entropy = Some(-log_p.mean_all()?.to_scalar::<f32>()?);
+        report.act_saturation = Some(self.actor.net.saturation(&pi.action)?);
         if !loss_pi_value.is_finite() || backward_and_step(&mut self.actor_opt, &loss_pi, phases)? == Step::NonFinite {
             report.skipped_non_finite = true;
             return Ok(report);

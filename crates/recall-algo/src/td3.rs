@@ -158,6 +158,7 @@ impl Td3 {
         let loss_pi_value: f32 = loss_pi.to_scalar()?;
         report.loss_pi = Some(loss_pi_value);
         report.record_actor(acted.memory.as_ref())?;
+        report.act_saturation = Some(self.actor.net.saturation(&acted.action)?);
         if !loss_pi_value.is_finite() || backward_and_step(&mut self.actor_opt, &loss_pi, phases)? == Step::NonFinite {
             report.skipped_non_finite = true;
             return Ok(report);

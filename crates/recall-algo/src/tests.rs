@@ -181,6 +181,7 @@ fn the_actor_and_targets_step_every_policy_delay_th_update() {
             assert_eq!(report.loss_pi.is_some(), moved, "delay {delay}, update {k}");
             assert_eq!(before != after, moved, "delay {delay}, update {k}");
             assert_eq!(report.act_memory.is_some(), moved);
+            assert_eq!(report.act_saturation.is_some_and(|s| (0.0..=1.0).contains(&s)), moved);
         }
         assert_eq!(agent.updates(), 4);
     }

@@ -41,7 +41,7 @@ import numpy as np
 
 import gym
 
-from pybullet_reference import WALKERS
+from pybullet_reference import WALKERS, pendulums
 
 HIDDEN = (256, 256)
 LEARNING_RATE = 1e-3
@@ -57,6 +57,7 @@ UPDATE_EVERY = 50
 MAX_EPISODE_STEPS = 1_000
 ADAM_BETAS = (0.9, 0.999)
 ADAM_EPS = 1e-8
+SATURATED = 0.99
 
 
 def linear(key, fan_in, fan_out):
@@ -119,8 +120,10 @@ def critic_loss(critics, state, batch, key):
 
 
 def actor_loss(pi, state, obs):
-    q1, _ = q_values(state["params"], obs, actor({"pi": pi}, obs))
-    return -q1.mean()
+    """The loss, and the share of action entries within 1% of a bound (Recall's ActSaturation)."""
+    act = actor({"pi": pi}, obs)
+    q1, _ = q_values(state["params"], obs, act)
+    return -q1.mean(), (jnp.abs(act) >= SATURATED).mean()
 
 
 def critic_step(state, batch, key):
@@ -134,13 +137,13 @@ def critic_step(state, batch, key):
 
 
 def actor_step(state, obs):
-    loss, grads = jax.value_and_grad(actor_loss)(state["params"]["pi"], state, obs)
+    (loss, saturation), grads = jax.value_and_grad(actor_loss, has_aux=True)(state["params"]["pi"], state, obs)
     step = state["pi_step"] + 1
     pi, state["pi_moments"] = adam(grads, state["params"]["pi"], state["pi_moments"], step)
     state["params"] = {**state["params"], "pi": pi}
     state["pi_step"] = step
     state["target"] = jax.tree.map(lambda t, p: POLYAK * t + (1 - POLYAK) * p, state["target"], state["params"])
-    return state, loss
+    return state, loss, saturation
 
 
 @jax.jit
@@ -152,16 +155,16 @@ def update_block(state, batches, key):
         first, second, key = inputs
         first_key, second_key = jax.random.split(key)
         state, loss_q, q1 = critic_step(state, first, first_key)
-        state, loss_pi = actor_step(state, first[0])
+        state, loss_pi, saturation = actor_step(state, first[0])
         state, _, _ = critic_step(state, second, second_key)
-        return state, (loss_q, q1, loss_pi)
+        return state, (loss_q, q1, loss_pi, saturation)
 
     halves = jax.tree.map(lambda x: x.reshape((UPDATE_EVERY // 2, 2) + x.shape[1:]), batches)
     first = jax.tree.map(lambda x: x[:, 0], halves)
     second = jax.tree.map(lambda x: x[:, 1], halves)
     keys = jax.random.split(key, UPDATE_EVERY // 2)
-    state, (loss_q, q1, loss_pi) = jax.lax.scan(pair, state, (first, second, keys))
-    return state, loss_q.mean(), q1.mean(), loss_pi.mean()
+    state, (loss_q, q1, loss_pi, saturation) = jax.lax.scan(pair, state, (first, second, keys))
+    return state, loss_q.mean(), q1.mean(), loss_pi.mean(), saturation.mean()
 
 
 def numpy_actor(params):
@@ -220,9 +223,38 @@ class GymPendulum:
         return obs, reward, terminated or truncated, info
 
 
-# Each task's maker and time limit: the walkers, and Pendulum to compare the two TD3s on
-# one simulator.
+class Flicker:
+    """POMDP-FLK(p) as Recall's sensor model has it: the whole observation is zeroed with
+    probability `p`, at reset and after every step, from its own generator."""
+
+    def __init__(self, env, p, seed):
+        self.env, self.p = env, p
+        self.rng = np.random.default_rng(seed)
+        self.observation_space, self.action_space = env.observation_space, env.action_space
+
+    def sensed(self, obs):
+        return np.zeros_like(obs) if self.rng.random() < self.p else obs
+
+    def seed(self, seed):
+        self.env.seed(seed)
+
+    def reset(self):
+        return self.sensed(self.env.reset())
+
+    def step(self, action):
+        obs, reward, done, info = self.env.step(action)
+        return self.sensed(obs), reward, done, info
+
+    @property
+    def _p(self):
+        return self.env._p
+
+
+# Each task's maker and time limit: the walkers, the two pendulums, and Pendulum to compare
+# the two TD3s on one simulator.
 TASKS = {name: (env_class, MAX_EPISODE_STEPS) for name, (env_class, _) in WALKERS.items()}
+TASKS["InvertedPendulum"] = (pendulums.InvertedPendulumBulletEnv, MAX_EPISODE_STEPS)
+TASKS["InvertedDoublePendulum"] = (pendulums.InvertedDoublePendulumBulletEnv, MAX_EPISODE_STEPS)
 TASKS["Pendulum"] = (GymPendulum, 200)
 
 
@@ -267,7 +299,7 @@ def read_safetensors(path):
     }
 
 
-def save_checkpoint(out, task, seed, state, updates):
+def save_checkpoint(out, task, sensor, seed, state, updates):
     """Recall's TD3 checkpoint: the networks, their targets, Adam's moments, and the counts."""
     networks, optimiser = {}, {}
     for net in ["pi", "q1", "q2"]:
@@ -294,7 +326,7 @@ def save_checkpoint(out, task, seed, state, updates):
     (out / "checkpoints").mkdir(exist_ok=True)
     write_safetensors(out / "checkpoints" / "latest.safetensors", {**networks, **optimiser}, metadata)
     (out / "config.toml").write_text(
-        f'exp_name = "{exp_name(task)}"\nseed = {seed}\ntask = "{task}/MDP"\n\n[algo]\nname = "td3"\n'
+        f'exp_name = "{exp_name(task)}"\nseed = {seed}\ntask = "{task}/{sensor}"\n\n[algo]\nname = "td3"\n'
     )
 
 
@@ -379,9 +411,13 @@ def test_episodes(env, act, episodes, seed, max_steps=MAX_EPISODE_STEPS):
     return returns, lengths, distances
 
 
-def train(task, steps, seed, steps_per_epoch, test_count, start_steps, out):
+def train(task, steps, seed, steps_per_epoch, test_count, start_steps, flicker, out):
     env_class, max_steps = TASKS[task]
     env, test_env = env_class(), env_class()
+    sensor = "MDP"
+    if flicker is not None:
+        env, test_env = Flicker(env, flicker, 2 * seed), Flicker(test_env, flicker, 2 * seed + 1)
+        sensor = f"POMDP-FLK({flicker})"
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     rng = np.random.default_rng(seed)
     key = jax.random.PRNGKey(seed)
@@ -410,7 +446,7 @@ def train(task, steps, seed, steps_per_epoch, test_count, start_steps, out):
 
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(
-        json.dumps({"exp_name": exp_name(task), "task": f"{task}/MDP", "seed": seed, "total_steps": steps}, indent=2)
+        json.dumps({"exp_name": exp_name(task), "task": f"{task}/{sensor}", "seed": seed, "total_steps": steps}, indent=2)
     )
     progress = open(out / "progress.txt", "w")
     header = None
@@ -436,15 +472,15 @@ def train(task, steps, seed, steps_per_epoch, test_count, start_steps, out):
             index = rng.integers(0, t + 1, (UPDATE_EVERY, BATCH))
             batches = (buffer_obs[index], buffer_act[index], buffer_rew[index], buffer_next[index], buffer_done[index])
             key, block_key = jax.random.split(key)
-            state, loss_q, q1, loss_pi = update_block(state, batches, block_key)
-            losses.append((float(loss_q), float(q1), float(loss_pi)))
+            state, loss_q, q1, loss_pi, saturation = update_block(state, batches, block_key)
+            losses.append((float(loss_q), float(q1), float(loss_pi), float(saturation)))
             act = numpy_actor(state["params"])
         if (t + 1) % steps_per_epoch == 0:
             epoch = (t + 1) // steps_per_epoch
             returns, lengths, distances = test_episodes(
                 test_env, act, test_count, 10_000 * seed + 100 * epoch, max_steps
             )
-            loss_q, q1, loss_pi = np.mean(losses, axis=0) if losses else (np.nan, np.nan, np.nan)
+            loss_q, q1, loss_pi, saturation = np.mean(losses, axis=0) if losses else (np.nan,) * 4
             row = {
                 "Epoch": epoch,
                 **statistics("EpRet", episode_returns),
@@ -456,6 +492,7 @@ def train(task, steps, seed, steps_per_epoch, test_count, start_steps, out):
                 "AverageQ1Vals": q1,
                 "LossPi": loss_pi,
                 "LossQ": loss_q,
+                "ActSaturation": saturation,
                 "Time": time.time() - started,
             }
             if header is None:
@@ -469,7 +506,7 @@ def train(task, steps, seed, steps_per_epoch, test_count, start_steps, out):
                 flush=True,
             )
             episode_returns, episode_lengths, losses = [], [], []
-            save_checkpoint(out, task, seed, state, int(state["q_step"]))
+            save_checkpoint(out, task, sensor, seed, state, int(state["q_step"]))
     (out / "done").write_text("")
 
 
@@ -481,6 +518,7 @@ def main():
     parser.add_argument("--steps-per-epoch", type=int, default=4_000)
     parser.add_argument("--test-episodes", type=int, default=5)
     parser.add_argument("--start-steps", type=int, default=START_STEPS)
+    parser.add_argument("--flicker", type=float, metavar="P", help="train and test on POMDP-FLK(P)")
     parser.add_argument("--out", type=pathlib.Path)
     parser.add_argument("--evaluate", type=pathlib.Path, metavar="RUN", help="a Recall TD3 run directory")
     parser.add_argument("--record", type=pathlib.Path, metavar="RUN", help="a run directory; needs --out FILE")
@@ -507,7 +545,9 @@ def main():
         return
     if args.task is None or args.out is None:
         parser.error("training needs a task and --out")
-    train(args.task, args.steps, args.seed, args.steps_per_epoch, args.test_episodes, args.start_steps, args.out)
+    train(
+        args.task, args.steps, args.seed, args.steps_per_epoch, args.test_episodes, args.start_steps, args.flicker, args.out
+    )
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@
 //! | SAC noise `ε` | `[B, A]`, `N(0, 1)`, drawn on the host |
 //! | SAC `log π(a ∣ o)` | `[B]` |
 
-use candle_core::{Device, Module, Result, Tensor};
+use candle_core::{DType, Device, Module, Result, Tensor};
 use candle_nn::VarBuilder;
 
 use crate::NnError;
@@ -22,6 +22,9 @@ use crate::input::Observation;
 use crate::mlp::{Linear, Mlp, linear, mlp};
 use crate::perception::Perception;
 use crate::spec::{Body, NetSpec};
+
+/// How far towards a bound, as a share of the half-width, an action counts as saturated.
+const SATURATED: f64 = 0.99;
 
 /// Maps an unbounded output `x` into the action box: `low + (tanh(x) + 1) / 2 · (high - low)`.
 #[derive(Debug, Clone)]
@@ -54,6 +57,15 @@ impl ActionScale {
     /// `[B, A]` outputs squashed into the box.
     pub fn squash(&self, x: &Tensor) -> Result<Tensor> {
         x.tanh()?.broadcast_mul(&self.half)?.broadcast_add(&self.mid)
+    }
+
+    /// The share of the `[B, A]` action entries within 1% of a bound (`|a - mid| ≥ 0.99 ·
+    /// half`, where the output before the `tanh` is beyond ±2.65 and the `tanh`'s gradient
+    /// is below 0.02): how much of a policy has saturated.
+    pub fn saturation(&self, a: &Tensor) -> Result<f32> {
+        let edge = self.half.affine(SATURATED, 0.0)?;
+        let saturated = a.broadcast_sub(&self.mid)?.abs()?.broadcast_ge(&edge)?;
+        saturated.to_dtype(DType::F32)?.mean_all()?.to_scalar()
     }
 
     /// `[B, A]` actions clamped into the box.
@@ -102,6 +114,11 @@ impl Actor {
         let perceived = self.perception.forward(obs, None)?;
         let action = self.scale.squash(&self.policy.forward(&perceived.features)?)?;
         Ok(Acted { action, memory: perceived.memory })
+    }
+
+    /// [`ActionScale::saturation`] of this actor's `[B, A]` actions.
+    pub fn saturation(&self, action: &Tensor) -> Result<f32> {
+        self.scale.saturation(action)
     }
 }
 
@@ -162,6 +179,11 @@ impl GaussianActor {
         let correction =
             (u.affine(-1.0, std::f64::consts::LN_2)? - softplus(&u.affine(-2.0, 0.0)?)?)?.affine(2.0, 0.0)?.sum(1)?;
         Ok(Sampled { action: self.scale.squash(&u)?, log_prob: (gauss - correction)? })
+    }
+
+    /// [`ActionScale::saturation`] of this actor's `[B, A]` actions.
+    pub fn saturation(&self, action: &Tensor) -> Result<f32> {
+        self.scale.saturation(action)
     }
 }
 

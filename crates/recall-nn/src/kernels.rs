@@ -13,9 +13,34 @@
 //! | op | inputs | output |
 //! | --- | --- | --- |
 //! | [`linear`] | `x [N, in]`, `W [out, in]`, `b [out]` | `act(x W^T + b) [N, out]` |
+//!
+//! The matrix products themselves are candle's, on gemm's kernels; [`matrix_kernel`] names
+//! the one this machine runs.
 
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp3, Device, Layout, Result, Shape, Storage, Tensor, bail};
+
+/// The matrix-product kernel candle's CPU backend runs on this machine, chosen at run time
+/// as gemm 0.19 chooses (`init_gemm_fn`): `avx512f` (compiled in through gemm's `x86-v4`
+/// feature), else `fma`, else `scalar`; elsewhere than x86-64, the architecture's name.
+/// Each kernel sums a product's terms in its own order, so a seed and config give the same
+/// learning curve only on the same kernel.
+pub fn matrix_kernel() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            "avx512f"
+        } else if std::arch::is_x86_feature_detected!("fma") {
+            "fma"
+        } else {
+            "scalar"
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        std::env::consts::ARCH
+    }
+}
 
 /// The nonlinearity applied after a bias.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -130,6 +130,15 @@ fn every_variant_has_the_documented_shapes() {
 }
 
 #[test]
+fn saturation_counts_the_action_entries_within_one_percent_of_a_bound() {
+    // Bounds [-1, 1] and [0, 2]: an entry is saturated `0.99` of the half-width from the middle.
+    let actions = Tensor::new(&[[0.995f32, 1.0], [-1.0, 1.995], [0.98, 0.005], [-0.5, 0.02]], &Device::Cpu).unwrap();
+    assert_eq!(scale().saturation(&actions).unwrap(), 4.0 / 8.0);
+    let middle = Tensor::new(&[[0.0f32, 1.0]], &Device::Cpu).unwrap();
+    assert_eq!(scale().saturation(&middle).unwrap(), 0.0);
+}
+
+#[test]
 fn the_gaussian_actor_samples_inside_the_bounds_with_a_log_probability() {
     let spec = spec(Body::Mlp { hidden: vec![9, 5] });
     let init = SeededInit::new(ChaCha8Rng::seed_from_u64(4));

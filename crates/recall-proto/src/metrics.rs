@@ -111,6 +111,7 @@ pub struct UpdateMetrics {
     pub act_memory_range: Option<(f32, f32)>,
     pub q1_memory_range: Option<(f32, f32)>,
     pub q2_memory_range: Option<(f32, f32)>,
+    pub act_saturation: Option<f32>,
     pub entropy: Option<f32>,
     pub alpha: Option<f32>,
     pub skipped_non_finite: bool,

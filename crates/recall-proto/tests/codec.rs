@@ -839,6 +839,7 @@ fn update_report() -> UpdateMetrics {
         act_memory_range: Some((-1.0, 1.0)),
         q1_memory_range: None,
         q2_memory_range: None,
+        act_saturation: Some(0.75),
         entropy: None,
         alpha: Some(0.2),
         skipped_non_finite: false,
@@ -961,7 +962,8 @@ fn metric_json_uses_the_documented_field_names() {
     let report = serde_json::to_value(update_report()).unwrap();
     assert_eq!(report["act_memory_range"], serde_json::json!([-1.0, 1.0]));
     assert_eq!(report["q1_memory"], serde_json::Value::Null);
-    assert_eq!(report.as_object().unwrap().len(), 13);
+    assert_eq!(report.as_object().unwrap().len(), 14);
+    assert_eq!(report["act_saturation"], serde_json::json!(0.75));
 }
 
 #[test]

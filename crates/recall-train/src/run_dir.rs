@@ -1,5 +1,6 @@
 //! A run's directory: `config.toml` (the resolved config, loadable as it is),
-//! `config.json` (Spinning Up's, with `exp_name`), `progress.txt` (tab-separated, one
+//! `config.json` (Spinning Up's, with `exp_name`, and `matrix_kernel`: the run's curve
+//! repeats only on the same kernel), `progress.txt` (tab-separated, one
 //! row per epoch), `metrics.jsonl` (one JSON object per metric: epochs, episodes and, in
 //! a run over Zenoh, every role's reports but the per-update ones) and `checkpoints/`.
 
@@ -25,6 +26,7 @@ impl RunDir {
         std::fs::write(path.join("config.toml"), config.to_toml())?;
         let mut spinning_up = serde_json::to_value(config).map_err(std::io::Error::other)?;
         spinning_up["exp_name"] = json!(config.exp_name);
+        spinning_up["matrix_kernel"] = json!(recall_nn::kernels::matrix_kernel());
         std::fs::write(path.join("config.json"), serde_json::to_string_pretty(&spinning_up)?)?;
         let mut progress = BufWriter::new(File::create(path.join("progress.txt"))?);
         writeln!(progress, "{}", COLUMNS.join("\t"))?;

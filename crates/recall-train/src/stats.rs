@@ -45,6 +45,7 @@ pub struct EpochStats {
     act_memory: MemoryStats,
     q1_memory: MemoryStats,
     q2_memory: MemoryStats,
+    act_saturation: Vec<f64>,
     entropy: Vec<f64>,
     alpha: Vec<f64>,
     skipped_updates: u64,
@@ -75,6 +76,7 @@ impl EpochStats {
         self.act_memory.add(report.act_memory, report.act_memory_range);
         self.q1_memory.add(report.q1_memory, report.q1_memory_range);
         self.q2_memory.add(report.q2_memory, report.q2_memory_range);
+        push(&mut self.act_saturation, report.act_saturation);
         push(&mut self.entropy, report.entropy);
         push(&mut self.alpha, report.alpha);
     }
@@ -99,6 +101,7 @@ impl EpochStats {
             act_extracted_memory: s.act_memory.summary(),
             q1_extracted_memory: s.q1_memory.summary(),
             q2_extracted_memory: s.q2_memory.summary(),
+            act_saturation: mean(&s.act_saturation),
             entropy: mean(&s.entropy),
             alpha: mean(&s.alpha),
             skipped_updates: s.skipped_updates,
@@ -153,6 +156,8 @@ pub struct EpochRecord {
     pub act_extracted_memory: Option<Summary>,
     pub q1_extracted_memory: Option<Summary>,
     pub q2_extracted_memory: Option<Summary>,
+    /// The mean over the epoch's actor updates of the share of saturated actions.
+    pub act_saturation: Option<f64>,
     pub entropy: Option<f64>,
     pub alpha: Option<f64>,
     pub skipped_updates: u64,
@@ -197,6 +202,7 @@ pub const COLUMNS: &[&str] = &[
     "AverageQ2ExtractedMemory",
     "MaxQ2ExtractedMemory",
     "MinQ2ExtractedMemory",
+    "ActSaturation",
     "Entropy",
     "Alpha",
     "SkippedUpdates",
@@ -222,7 +228,14 @@ impl EpochRecord {
         row.extend(three(&self.act_extracted_memory));
         row.extend(three(&self.q1_extracted_memory));
         row.extend(three(&self.q2_extracted_memory));
-        row.extend([one(self.entropy), one(self.alpha), self.skipped_updates as f64, self.updates as f64, self.time]);
+        row.extend([
+            one(self.act_saturation),
+            one(self.entropy),
+            one(self.alpha),
+            self.skipped_updates as f64,
+            self.updates as f64,
+            self.time,
+        ]);
         debug_assert_eq!(row.len(), COLUMNS.len());
         row
     }
@@ -269,5 +282,16 @@ mod tests {
         let at = |name: &str| row[COLUMNS.iter().position(|c| *c == name).unwrap()];
         let distance = ["Average", "Std", "Max", "Min"].map(|s| at(&format!("{s}TestDistance")));
         assert_eq!(distance, [4.0, 2.0, 6.0, 2.0]);
+    }
+
+    #[test]
+    fn act_saturation_is_the_mean_over_the_actor_updates_alone() {
+        let mut stats = EpochStats::default();
+        let critic_only = UpdateReport { loss_q: 1.0, ..UpdateReport::default() };
+        stats.update(&critic_only);
+        stats.update(&UpdateReport { act_saturation: Some(0.5), ..critic_only.clone() });
+        stats.update(&UpdateReport { act_saturation: Some(1.0), ..critic_only.clone() });
+        let row = stats.finish(1, 100, 3, 1.0).row();
+        assert_eq!(row[COLUMNS.iter().position(|c| *c == "ActSaturation").unwrap()], 0.75);
     }
 }
