@@ -119,5 +119,7 @@ fn a_tiny_training_run_writes_its_run_directory() {
     assert!(rows[0].starts_with("Epoch\tAverageEpRet"));
     let config: Value = serde_json::from_str(&std::fs::read_to_string(run.join("config.json")).unwrap()).unwrap();
     assert_eq!(config["exp_name"], "lstm-td3-5");
+    let kernel = config["matrix_kernel"].as_str().unwrap();
+    assert!(["avx512f", "fma", "scalar", std::env::consts::ARCH].contains(&kernel), "{kernel}");
     assert!(run.join("config.toml").exists() && run.join("checkpoints/latest.safetensors").exists());
 }

@@ -6,9 +6,13 @@ Spinning Up's TD3 with the paper's hyperparameters, as `configs/algos/td3.toml` 
 gamma 0.99, polyak 0.995, exploration noise 0.1, target noise 0.2 clipped at 0.5, policy
 delay 2, 10 000 uniform start steps, updates after 1 000 steps, 50 updates every 50 steps,
 the time limit of 1 000 steps bootstrapped. Written in JAX (on PyPI as CPU wheels, where
-torch's wheels are CUDA builds of several GB). Besides the walkers it runs gym's
-Pendulum-v1 (time limit 200, `--start-steps 1000` as Recall's Pendulum grids), the task
-Recall's Pendulum copies, to check the two TD3s against each other on one simulator.
+torch's wheels are CUDA builds of several GB). Besides the walkers it runs PyBullet's
+InvertedPendulum and InvertedDoublePendulum, and gym's Pendulum-v1 (time limit 200,
+`--start-steps 1000` as Recall's Pendulum grids), the task Recall's Pendulum copies, to
+check the two TD3s against each other on one simulator. `--flicker P` trains and tests on
+POMDP-FLK(P): the observation zeroed with probability P, as Recall's sensor model does.
+`ActSaturation` in its progress table is Recall's: the share of the actor batch's action
+entries within 1% of a bound.
 
 It writes a run directory that `recall plot`, `recall table` and `recall eval` read:
 `progress.txt` (returns, lengths, the test episodes' distance as Recall measures it: the
