@@ -128,6 +128,12 @@ fn a_tiny_grid_runs_resumes_and_gives_a_table_plots_and_evaluations() {
     assert!(width >= 800 && height >= 400, "two panels side by side: {width}x{height}");
     let svg = std::fs::read_to_string(dir.join("figures/curves.svg")).unwrap();
     assert!(svg.starts_with("<svg") && svg.contains("Pendulum/POMDP-FLK(0.2)") && svg.contains("LSTM-TD3(5)"));
+    // With --seeds, one more line per run (8 runs) beside the means.
+    succeeded(&recall(&["plot", grid_arg, "--out", "figures/seeds", "--seeds"], dir));
+    let lines = |svg: &str| svg.matches("<polyline").count();
+    let with_seeds = std::fs::read_to_string(dir.join("figures/seeds.svg")).unwrap();
+    assert_eq!(lines(&with_seeds), lines(&svg) + 8, "one line per seed");
+    assert!(with_seeds.contains("thin lines: each seed"));
     succeeded(&recall(&["plot", grid_arg, "--out", "memory", "--column", "ActExtractedMemory"], dir));
     assert!(std::fs::read_to_string(dir.join("memory.svg")).unwrap().contains("AverageActExtractedMemory"));
     let error = failed(&recall(&["plot", grid_arg, "--out", "x", "--column", "Nope"], dir));

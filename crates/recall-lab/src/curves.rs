@@ -1,6 +1,7 @@
 //! Learning curves: one progress column (by default `AverageTestEpRet`) against
 //! `TotalEnvInteracts`, averaged over the runs (seeds) of each algorithm and task
-//! version, with the standard deviation over the runs for the band around the mean.
+//! version, with the standard deviation over the runs for the band around the mean, and
+//! each run's own curve for figures that show the seeds one by one.
 
 use std::collections::BTreeMap;
 
@@ -24,6 +25,8 @@ pub struct Curve {
     pub task: String,
     pub algorithm: String,
     pub points: Vec<CurvePoint>,
+    /// Each run's own `(steps, value)` points, runs in the order they were read.
+    pub seeds: Vec<Vec<(f64, f64)>>,
 }
 
 /// The progress column `name` names: the column itself, or `Average<name>`, so
@@ -39,10 +42,18 @@ pub fn resolve_column(runs: &[RunRecord], name: &str) -> Result<String, LabError
     })
 }
 
+/// One curve's values while the runs are read: every run's value at each number of
+/// steps, and each run's own points.
+#[derive(Default)]
+struct Group {
+    by_steps: BTreeMap<u64, Vec<f64>>,
+    seeds: Vec<Vec<(f64, f64)>>,
+}
+
 /// The curves of `column`, task versions in the paper's order, algorithms alphabetically.
 /// Values that are `nan` (an epoch without that statistic) leave their point out.
 pub fn learning_curves(runs: &[RunRecord], column: &str) -> Result<Vec<Curve>, LabError> {
-    let mut groups: BTreeMap<(String, String), BTreeMap<u64, Vec<f64>>> = BTreeMap::new();
+    let mut groups: BTreeMap<(String, String), Group> = BTreeMap::new();
     for run in runs {
         let missing = |name: &str| LabError::RunDir {
             dir: run.dir.clone(),
@@ -50,14 +61,19 @@ pub fn learning_curves(runs: &[RunRecord], column: &str) -> Result<Vec<Curve>, L
         };
         let steps = run.progress.column(STEPS).ok_or_else(|| missing(STEPS))?;
         let values = run.progress.column(column).ok_or_else(|| missing(column))?;
-        let by_steps = groups.entry((run.task.clone(), run.exp_name.clone())).or_default();
-        for (s, v) in steps.into_iter().zip(values).filter(|(s, v)| s.is_finite() && v.is_finite()) {
+        let Group { by_steps, seeds } = groups.entry((run.task.clone(), run.exp_name.clone())).or_default();
+        let points: Vec<(f64, f64)> =
+            steps.into_iter().zip(values).filter(|(s, v)| s.is_finite() && v.is_finite()).collect();
+        for &(s, v) in &points {
             by_steps.entry(s as u64).or_default().push(v);
+        }
+        if !points.is_empty() {
+            seeds.push(points);
         }
     }
     let mut curves: Vec<Curve> = groups
         .into_iter()
-        .map(|((task, algorithm), by_steps)| Curve {
+        .map(|((task, algorithm), Group { by_steps, seeds })| Curve {
             task,
             algorithm,
             points: by_steps
@@ -67,6 +83,7 @@ pub fn learning_curves(runs: &[RunRecord], column: &str) -> Result<Vec<Curve>, L
                     CurvePoint { steps: steps as f64, mean, std }
                 })
                 .collect(),
+            seeds,
         })
         .filter(|c| !c.points.is_empty())
         .collect();
@@ -111,7 +128,12 @@ mod tests {
             ]
         );
         let memory = learning_curves(&runs, &resolve_column(&runs, "ActExtractedMemory").unwrap()).unwrap();
+        assert_eq!(
+            curves[0].seeds,
+            [vec![(1000.0, -300.0), (2000.0, -100.0)], vec![(1000.0, -500.0), (2000.0, -200.0)]]
+        );
         assert_eq!(memory[0].points.len(), 1, "epochs without the statistic are left out");
+        assert_eq!(memory[0].seeds, [vec![(2000.0, 0.5)], vec![(2000.0, 0.7)]]);
         assert!((memory[0].points[0].mean - 0.6).abs() < 1e-12);
         let unknown = resolve_column(&runs, "Nope").unwrap_err().to_string();
         assert!(unknown.contains("no progress column `Nope`") && unknown.contains("AverageTestEpRet"), "{unknown}");

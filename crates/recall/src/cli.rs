@@ -148,6 +148,10 @@ pub struct PlotArgs {
     /// The progress column to plot, e.g. ActExtractedMemory (for AverageActExtractedMemory).
     #[arg(long, default_value = "AverageTestEpRet")]
     pub column: String,
+    /// Also draws each seed's curve as a thin line: where seeds part ways (one stuck, one
+    /// solved), the mean and its band hide it.
+    #[arg(long)]
+    pub seeds: bool,
 }
 
 #[derive(Debug, clap::Args)]

@@ -1,6 +1,7 @@
 //! Learning curves (the paper's Fig. 4): one panel per task version, one line per
 //! algorithm (its mean over seeds, a dot per epoch) inside a band of ± one standard
-//! deviation, against environment steps.
+//! deviation, against environment steps; optionally each seed's own curve as a thin line,
+//! for runs whose seeds part ways (one stuck, one solved) where a band would hide it.
 
 use std::path::{Path, PathBuf};
 
@@ -20,6 +21,8 @@ pub struct LearningCurves<'a> {
     tasks: Vec<String>,
     /// Legend entries.
     algorithms: Vec<String>,
+    /// Draw each seed's curve too.
+    each_seed: bool,
 }
 
 impl<'a> LearningCurves<'a> {
@@ -30,7 +33,18 @@ impl<'a> LearningCurves<'a> {
                 tasks.push(curve.task.clone());
             }
         }
-        Self { curves, column, tasks, algorithms: distinct(curves.iter().map(|c| c.algorithm.clone())) }
+        Self {
+            curves,
+            column,
+            tasks,
+            algorithms: distinct(curves.iter().map(|c| c.algorithm.clone())),
+            each_seed: false,
+        }
+    }
+
+    /// Draws each seed's curve as a thin line under the mean.
+    pub fn each_seed(self, each_seed: bool) -> Self {
+        Self { each_seed, ..self }
     }
 
     /// Writes `<prefix>.png` and `<prefix>.svg`.
@@ -51,7 +65,11 @@ impl Figure for LearningCurves<'_> {
     fn header(&self) -> Header<'_> {
         Header {
             title: format!("Learning curves: {}", self.y_label()),
-            note: "Lines: mean over seeds, one dot per epoch; bands: ± one standard deviation over seeds.",
+            note: if self.each_seed {
+                "Lines: mean over seeds (dots: epochs); thin lines: each seed; bands: ± one std over seeds."
+            } else {
+                "Lines: mean over seeds, one dot per epoch; bands: ± one standard deviation over seeds."
+            },
             algorithms: &self.algorithms,
         }
     }
@@ -68,7 +86,11 @@ impl Figure for LearningCurves<'_> {
         let curves: Vec<&Curve> = self.curves.iter().filter(|c| &c.task == task).collect();
         let points = || curves.iter().flat_map(|c| &c.points);
         let last_step = points().map(|p| p.steps).fold(1.0, f64::max);
-        let y = value_range(points().map(|p| (p.mean - p.std, p.mean + p.std)), false);
+        let seed_values = || curves.iter().filter(|_| self.each_seed).flat_map(|c| c.seeds.iter().flatten());
+        let y = value_range(
+            points().map(|p| (p.mean - p.std, p.mean + p.std)).chain(seed_values().map(|&(_, v)| (v, v))),
+            false,
+        );
         let y_span = y.end - y.start;
         let mut chart = ChartBuilder::on(area)
             .caption(task, font(18))
@@ -95,6 +117,11 @@ impl Figure for LearningCurves<'_> {
                 upper.chain(lower).collect::<Vec<_>>(),
                 c.mix(0.18).filled(),
             )))?;
+            if self.each_seed {
+                for seed in &curve.seeds {
+                    chart.draw_series(LineSeries::new(seed.iter().copied(), c.mix(0.6).stroke_width(1)))?;
+                }
+            }
             chart.draw_series(LineSeries::new(curve.points.iter().map(|p| (p.steps, p.mean)), c.stroke_width(2)))?;
             chart.draw_series(curve.points.iter().map(|p| Circle::new((p.steps, p.mean), 3, c.filled())))?;
         }

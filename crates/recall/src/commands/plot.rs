@@ -1,6 +1,6 @@
-//! `recall plot DIRS... --out PREFIX [--column NAME]`: learning curves of run directories,
-//! one panel per task version and one line per algorithm (mean ± std over seeds), as
-//! `PREFIX.png` and `PREFIX.svg`. The figure is drawn by `recall_lab::plot`.
+//! `recall plot DIRS... --out PREFIX [--column NAME] [--seeds]`: learning curves of run
+//! directories, one panel per task version and one line per algorithm (mean ± std over
+//! seeds, and each seed's own with `--seeds`), as `PREFIX.png` and `PREFIX.svg`. The figure is drawn by `recall_lab::plot`.
 
 use recall_lab::curves::{learning_curves, resolve_column};
 use recall_lab::plot::LearningCurves;
@@ -15,7 +15,7 @@ pub fn run(args: PlotArgs) -> anyhow::Result<()> {
     if curves.is_empty() {
         anyhow::bail!("none of the {} runs has a value in {column} yet", runs.len());
     }
-    for path in LearningCurves::new(&curves, &column).save(&args.out)? {
+    for path in LearningCurves::new(&curves, &column).each_seed(args.seeds).save(&args.out)? {
         println!("wrote {}", path.display());
     }
     Ok(())
