@@ -25,9 +25,12 @@ pub struct Curve {
     pub task: String,
     pub algorithm: String,
     pub points: Vec<CurvePoint>,
-    /// Each run's own `(steps, value)` points, runs in the order they were read.
-    pub seeds: Vec<Vec<(f64, f64)>>,
+    /// Each run's own points, runs in the order they were read.
+    pub seeds: Vec<RunPoints>,
 }
+
+/// One run's finite `(steps, value)` points, in epoch order.
+pub type RunPoints = Vec<(f64, f64)>;
 
 /// The progress column `name` names: the column itself, or `Average<name>`, so
 /// `ActExtractedMemory` means `AverageActExtractedMemory`. An unknown name is an error
@@ -42,18 +45,11 @@ pub fn resolve_column(runs: &[RunRecord], name: &str) -> Result<String, LabError
     })
 }
 
-/// One curve's values while the runs are read: every run's value at each number of
-/// steps, and each run's own points.
-#[derive(Default)]
-struct Group {
-    by_steps: BTreeMap<u64, Vec<f64>>,
-    seeds: Vec<Vec<(f64, f64)>>,
-}
-
 /// The curves of `column`, task versions in the paper's order, algorithms alphabetically.
 /// Values that are `nan` (an epoch without that statistic) leave their point out.
 pub fn learning_curves(runs: &[RunRecord], column: &str) -> Result<Vec<Curve>, LabError> {
-    let mut groups: BTreeMap<(String, String), Group> = BTreeMap::new();
+    // Each run's points, per task version and algorithm.
+    let mut groups: BTreeMap<(String, String), Vec<RunPoints>> = BTreeMap::new();
     for run in runs {
         let missing = |name: &str| LabError::RunDir {
             dir: run.dir.clone(),
@@ -61,29 +57,26 @@ pub fn learning_curves(runs: &[RunRecord], column: &str) -> Result<Vec<Curve>, L
         };
         let steps = run.progress.column(STEPS).ok_or_else(|| missing(STEPS))?;
         let values = run.progress.column(column).ok_or_else(|| missing(column))?;
-        let Group { by_steps, seeds } = groups.entry((run.task.clone(), run.exp_name.clone())).or_default();
-        let points: Vec<(f64, f64)> =
-            steps.into_iter().zip(values).filter(|(s, v)| s.is_finite() && v.is_finite()).collect();
-        for &(s, v) in &points {
-            by_steps.entry(s as u64).or_default().push(v);
-        }
+        let points: RunPoints = steps.into_iter().zip(values).filter(|(s, v)| s.is_finite() && v.is_finite()).collect();
         if !points.is_empty() {
-            seeds.push(points);
+            groups.entry((run.task.clone(), run.exp_name.clone())).or_default().push(points);
         }
     }
     let mut curves: Vec<Curve> = groups
         .into_iter()
-        .map(|((task, algorithm), Group { by_steps, seeds })| Curve {
-            task,
-            algorithm,
-            points: by_steps
+        .map(|((task, algorithm), seeds)| {
+            let mut by_steps: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
+            for &(s, v) in seeds.iter().flatten() {
+                by_steps.entry(s as u64).or_default().push(v);
+            }
+            let points = by_steps
                 .into_iter()
                 .map(|(steps, values)| {
                     let (mean, std) = mean_std(&values);
                     CurvePoint { steps: steps as f64, mean, std }
                 })
-                .collect(),
-            seeds,
+                .collect();
+            Curve { task, algorithm, points, seeds }
         })
         .filter(|c| !c.points.is_empty())
         .collect();

@@ -35,6 +35,8 @@ pub struct ActionScale {
     mid: Tensor,
     /// `(high - low) / 2`.
     half: Tensor,
+    /// `SATURATED · half`: how far from `mid` an action counts as saturated.
+    saturated_offset: Tensor,
 }
 
 impl ActionScale {
@@ -50,6 +52,7 @@ impl ActionScale {
             low: Tensor::new(low, &dev)?,
             high: Tensor::new(high, &dev)?,
             mid: Tensor::new(mid, &dev)?,
+            saturated_offset: Tensor::new(half.iter().map(|h| h * SATURATED as f32).collect::<Vec<f32>>(), &dev)?,
             half: Tensor::new(half, &dev)?,
         })
     }
@@ -63,8 +66,8 @@ impl ActionScale {
     /// half`, where the output before the `tanh` is beyond ±2.65 and the `tanh`'s gradient
     /// is below 0.02): how much of a policy has saturated.
     pub fn saturation(&self, a: &Tensor) -> Result<f32> {
-        let edge = self.half.affine(SATURATED, 0.0)?;
-        let saturated = a.broadcast_sub(&self.mid)?.abs()?.broadcast_ge(&edge)?;
+        let offset = a.detach().broadcast_sub(&self.mid)?.abs()?;
+        let saturated = offset.broadcast_ge(&self.saturated_offset)?;
         saturated.to_dtype(DType::F32)?.mean_all()?.to_scalar()
     }
 
