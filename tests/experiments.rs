@@ -256,3 +256,20 @@ fn the_table_of_hand_made_runs_has_the_hand_computed_numbers() {
     let error = failed(&recall(&["table", "runs"], dir));
     assert!(error.contains("td3-mdp-1/config.json"), "{error}");
 }
+
+#[test]
+fn a_plot_of_a_newer_column_leaves_out_and_names_the_runs_logged_without_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    hand_made_run(&dir.join("runs/older"), "TD3", "Pendulum/MDP", 0, &["-300", "-200"]);
+    hand_made_run(&dir.join("runs/newer"), "TD3", "Pendulum/MDP", 1, &["-250"]);
+    let progress =
+        "Epoch\tAverageTestEpRet\tTotalEnvInteracts\tActSaturation\n1\t-250\t1000\t0.5\n2\t-150\t2000\t0.25\n";
+    std::fs::write(dir.join("runs/newer/progress.txt"), progress).unwrap();
+    let (stdout, stderr) =
+        succeeded(&recall(&["plot", "runs", "--out", "saturation", "--column", "ActSaturation"], dir));
+    assert!(stderr.contains("left out 1 runs logged without ActSaturation: runs/older"), "{stderr}");
+    assert!(stdout.contains("saturation.svg"), "{stdout}");
+    let svg = std::fs::read_to_string(dir.join("saturation.svg")).unwrap();
+    assert!(svg.contains("ActSaturation"), "the axis names the column");
+}

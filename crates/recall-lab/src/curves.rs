@@ -33,10 +33,16 @@ pub struct Curve {
 pub type RunPoints = Vec<(f64, f64)>;
 
 /// The progress column `name` names: the column itself, or `Average<name>`, so
-/// `ActExtractedMemory` means `AverageActExtractedMemory`. An unknown name is an error
+/// `ActExtractedMemory` means `AverageActExtractedMemory`. It is looked up in every run,
+/// so runs logged before a column existed do not hide it. A name no run has is an error
 /// that lists the columns.
 pub fn resolve_column(runs: &[RunRecord], name: &str) -> Result<String, LabError> {
-    let columns = runs.first().map(|r| r.progress.columns.clone()).unwrap_or_default();
+    let mut columns: Vec<String> = Vec::new();
+    for column in runs.iter().flat_map(|r| &r.progress.columns) {
+        if !columns.contains(column) {
+            columns.push(column.clone());
+        }
+    }
     [name.to_string(), format!("Average{name}")].into_iter().find(|c| columns.contains(c)).ok_or_else(|| {
         LabError::Argument(format!(
             "no progress column `{name}` (nor `Average{name}`); the columns are: {}",
@@ -128,6 +134,10 @@ mod tests {
         assert_eq!(memory[0].points.len(), 1, "epochs without the statistic are left out");
         assert_eq!(memory[0].seeds, [vec![(2000.0, 0.5)], vec![(2000.0, 0.7)]]);
         assert!((memory[0].points[0].mean - 0.6).abs() < 1e-12);
+        let mut older = run("Pendulum/MDP", 2, &[[1000.0, -400.0, f64::NAN]]);
+        older.progress.columns.pop();
+        let mixed = [older, runs[0].clone()];
+        assert_eq!(resolve_column(&mixed, "ActExtractedMemory").unwrap(), "AverageActExtractedMemory");
         let unknown = resolve_column(&runs, "Nope").unwrap_err().to_string();
         assert!(unknown.contains("no progress column `Nope`") && unknown.contains("AverageTestEpRet"), "{unknown}");
     }
