@@ -22,7 +22,6 @@ use recall_proto::{BatchMsg, MetricBody, ParamSnapshot, SampleReply, SampleReque
 use recall_replay::Batch;
 use tracing::{info, warn};
 use zenoh::Wait;
-use zenoh::qos::Priority;
 
 use crate::schedule::RateLimiter;
 use crate::wire::{MetricsOut, Rejections, Role, RunContext, zenoh_error};
@@ -245,15 +244,7 @@ fn prefetch(context: &RunContext, rejections: &Rejections, batches: &SyncSender<
     let mut backoff = Duration::from_millis(1);
     while !context.stop.is_stopped() {
         let request = SampleRequest { batch_size, history_length, drawn };
-        let replies = match context
-            .session
-            .get(context.keys.replay_sample())
-            .payload(encode(&request))
-            // Replies come back at the query's priority, ahead of bulk transitions.
-            .priority(Priority::InteractiveHigh)
-            .timeout(Duration::from_secs(5))
-            .wait()
-        {
+        let replies = match context.request_sample(&request) {
             Ok(replies) => replies,
             Err(error) => {
                 warn!(%error, "sample request failed");

@@ -7,9 +7,11 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use recall_config::RunConfig;
-use recall_proto::{Control, Keys, Message, Metric, MetricBody, decode, encode};
+use recall_proto::{Control, Keys, Message, Metric, MetricBody, SampleRequest, decode, encode};
 use tracing::{info, warn};
+use zenoh::handlers::FifoChannelHandler;
 use zenoh::qos::{CongestionControl, Priority};
+use zenoh::query::Reply;
 use zenoh::{Session, Wait};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -99,6 +101,18 @@ impl RunContext {
             .put(key, bytes)
             .congestion_control(CongestionControl::Block)
             .priority(priority)
+            .wait()
+            .map_err(zenoh_error)
+    }
+
+    /// Asks the replay server for a batch. Replies come back at the query's priority,
+    /// ahead of bulk transitions; none come after five seconds.
+    pub fn request_sample(&self, request: &SampleRequest) -> anyhow::Result<FifoChannelHandler<Reply>> {
+        self.session
+            .get(self.keys.replay_sample())
+            .payload(encode(request))
+            .priority(Priority::InteractiveHigh)
+            .timeout(Duration::from_secs(5))
             .wait()
             .map_err(zenoh_error)
     }

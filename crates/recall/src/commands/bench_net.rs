@@ -34,7 +34,7 @@ use recall_proto::{
 };
 use recall_train::RunDir;
 use zenoh::Wait;
-use zenoh::qos::{CongestionControl, Priority};
+use zenoh::qos::CongestionControl;
 
 /// A child process killed when dropped.
 struct ChildProcess(Child);
@@ -245,16 +245,9 @@ pub fn replay(seconds: f64, actors: usize) -> anyhow::Result<()> {
         let measure_from = Duration::from_secs(2);
         let mut at_start = None;
         while started.elapsed().as_secs_f64() < seconds {
-            let request = encode(&SampleRequest { batch_size: 100, history_length: 5, drawn });
+            let request = SampleRequest { batch_size: 100, history_length: 5, drawn };
             let clock = Instant::now();
-            let replies = context
-                .session
-                .get(context.keys.replay_sample())
-                .payload(request)
-                .priority(Priority::InteractiveHigh)
-                .timeout(Duration::from_secs(5))
-                .wait()
-                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            let replies = context.request_sample(&request)?;
             let mut got_batch = false;
             while let Ok(reply) = replies.recv() {
                 if let Ok(sample) = reply.result() {
