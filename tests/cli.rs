@@ -121,5 +121,7 @@ fn a_tiny_training_run_writes_its_run_directory() {
     assert_eq!(config["exp_name"], "lstm-td3-5");
     let kernel = config["matrix_kernel"].as_str().unwrap();
     assert!(["avx512f", "fma", "scalar", std::env::consts::ARCH].contains(&kernel), "{kernel}");
+    let signature = config["task_signature"].as_array().unwrap();
+    assert_eq!(signature.len(), 120, "a reward and an observation norm for each of 60 steps");
     assert!(run.join("config.toml").exists() && run.join("checkpoints/latest.safetensors").exists());
 }

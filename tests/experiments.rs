@@ -97,6 +97,17 @@ fn a_tiny_grid_runs_resumes_and_gives_a_table_plots_and_evaluations() {
     let error = failed(&recall(&["experiment", "changed.toml", "--out", grid_arg, "--dry-run"], dir));
     assert!(error.contains("differs from the grid's in `train.total_steps`"), "{error}");
 
+    // So is a finished run made on other dynamics of its task, as its signature tells.
+    let config_json = grid.join(RUNS[2]).join("config.json");
+    let kept = std::fs::read_to_string(&config_json).unwrap();
+    let mut config: serde_json::Value = serde_json::from_str(&kept).unwrap();
+    let first = &mut config["task_signature"][0];
+    *first = serde_json::json!(first.as_f64().unwrap() * 1.01 - 0.1);
+    std::fs::write(&config_json, config.to_string()).unwrap();
+    let error = failed(&recall(&["experiment", CI_GRID, "--out", grid_arg, "--dry-run"], dir));
+    assert!(error.contains(RUNS[2]) && error.contains("made on other dynamics of Pendulum/"), "{error}");
+    std::fs::write(&config_json, kept).unwrap();
+
     // The table: one row per sensor model, one column per algorithm, two seeds each.
     succeeded(&recall(&["table", grid_arg, "--csv", "table.csv", "--markdown", "table.md"], dir));
     let markdown = std::fs::read_to_string(dir.join("table.md")).unwrap();

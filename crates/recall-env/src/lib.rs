@@ -6,7 +6,8 @@
 //! - [`env`](mod@env): the `Env` trait, a step's outcome and a task's [`TaskSpec`];
 //! - [`tasks`]: one file per task (`pendulum.rs`, `hopper.rs`, ...) and the physics they share;
 //! - [`sensor`]: POMDP-RV / -FLK / -RN / -RSM as composable stages;
-//! - [`registry`]: task names, their parsing and construction.
+//! - [`registry`]: task names, their parsing and construction;
+//! - [`signature`]: a task's dynamics signature, which tells runs made on other dynamics.
 //!
 //! Nothing here knows about networks, replay or Zenoh.
 #![forbid(unsafe_code)]
@@ -14,8 +15,10 @@
 pub mod env;
 pub mod registry;
 pub mod sensor;
+pub mod signature;
 pub mod tasks;
 
 pub use env::{ActionBounds, Env, EnvError, Step, TaskSpec};
 pub use registry::{RegistryError, TaskId, build, known_tasks};
 pub use sensor::{SensorError, SensorModel, SensorStage};
+pub use signature::{dynamics_signature, signatures_agree};

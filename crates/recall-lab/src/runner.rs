@@ -6,13 +6,14 @@
 //! here only after the child exited successfully. Running a grid again skips the
 //! finished runs and starts every other one again from scratch, so a grid that was
 //! killed goes on where it stopped. A finished run whose `config.toml` differs from
-//! what the grid now asks for is an error, naming the keys, rather than a silent mix.
+//! what the grid now asks for is an error, naming the keys, rather than a silent mix; so
+//! is one whose `task_signature` says it was made on other dynamics of its task.
 //!
 //! A grid with an `[eval]` table evaluates each run after it trains, before marking it
 //! finished, and evaluates a finished run that has no stored evaluations yet (the table
 //! was added later).
 
-use std::collections::{BTreeSet, VecDeque};
+use std::collections::{BTreeSet, HashMap, VecDeque};
 use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -61,6 +62,7 @@ pub struct GridOutcome {
 /// the grid asks for.
 pub fn state<'a>(plans: &'a [RunPlan], out_dir: &Path) -> Result<GridState<'a>, LabError> {
     let mut state = GridState { finished: Vec::new(), to_run: Vec::new(), to_evaluate: Vec::new() };
+    let mut signatures = HashMap::new();
     for plan in plans {
         let dir = out_dir.join(&plan.name);
         if !dir.join(DONE_MARKER).exists() {
@@ -79,12 +81,47 @@ pub fn state<'a>(plans: &'a [RunPlan], out_dir: &Path) -> Result<GridState<'a>, 
                 ),
             });
         }
+        if !made_on_todays_dynamics(&dir, &plan.config, &mut signatures)? {
+            return Err(LabError::RunDir {
+                dir,
+                message: format!(
+                    "is a finished run made on other dynamics of {}: its task_signature in config.json differs \
+                     from the task's now (its model, reward or sensor model changed since); delete it to run it again",
+                    plan.config.task
+                ),
+            });
+        }
         if plan.eval.is_some() && !dir.join(STORED_EVALUATIONS).exists() {
             state.to_evaluate.push(plan);
         }
         state.finished.push(plan);
     }
     Ok(state)
+}
+
+/// Whether the run in `dir` recorded the dynamics signature its task has now. Runs made
+/// before runs recorded one pass. `signatures` keeps each task's, computed once.
+fn made_on_todays_dynamics(
+    dir: &Path,
+    config: &RunConfig,
+    signatures: &mut HashMap<String, Vec<f64>>,
+) -> Result<bool, LabError> {
+    let path = dir.join("config.json");
+    let text = std::fs::read_to_string(&path).map_err(|source| LabError::Read { path: path.clone(), source })?;
+    let recorded: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| LabError::RunDir { dir: dir.to_path_buf(), message: format!("config.json: {e}") })?;
+    let Some(recorded) = recorded.get("task_signature") else { return Ok(true) };
+    let recorded: Vec<f64> = serde_json::from_value(recorded.clone()).map_err(|e| LabError::RunDir {
+        dir: dir.to_path_buf(),
+        message: format!("config.json: task_signature: {e}"),
+    })?;
+    let task = config.task.to_string();
+    if !signatures.contains_key(&task) {
+        let signature = recall_env::dynamics_signature(&config.task)
+            .map_err(|e| LabError::Argument(format!("the dynamics signature of {task}: {e}")))?;
+        signatures.insert(task.clone(), signature);
+    }
+    Ok(recall_env::signatures_agree(&recorded, &signatures[&task]))
 }
 
 /// Evaluates a trained run as the grid's `[eval]` asks and stores the evaluations in its

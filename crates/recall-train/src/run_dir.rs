@@ -1,6 +1,7 @@
 //! A run's directory: `config.toml` (the resolved config, loadable as it is),
-//! `config.json` (Spinning Up's, with `exp_name`, and `matrix_kernel`: the run's curve
-//! repeats only on the same kernel), `progress.txt` (tab-separated, one
+//! `config.json` (Spinning Up's, with `exp_name`; `matrix_kernel`, as the run's curve
+//! repeats only on the same kernel; and `task_signature`, the task's dynamics as
+//! [`recall_env::signature`] sums them up), `progress.txt` (tab-separated, one
 //! row per epoch), `metrics.jsonl` (one JSON object per metric: epochs, episodes and, in
 //! a run over Zenoh, every role's reports but the per-update ones) and `checkpoints/`.
 
@@ -27,6 +28,8 @@ impl RunDir {
         let mut spinning_up = serde_json::to_value(config).map_err(std::io::Error::other)?;
         spinning_up["exp_name"] = json!(config.exp_name);
         spinning_up["matrix_kernel"] = json!(recall_nn::kernels::matrix_kernel());
+        spinning_up["task_signature"] =
+            json!(recall_env::dynamics_signature(&config.task).map_err(std::io::Error::other)?);
         std::fs::write(path.join("config.json"), serde_json::to_string_pretty(&spinning_up)?)?;
         let mut progress = BufWriter::new(File::create(path.join("progress.txt"))?);
         writeln!(progress, "{}", COLUMNS.join("\t"))?;
