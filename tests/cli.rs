@@ -1,8 +1,10 @@
-//! The `recall` binary as a user runs it: task inspection, config errors, and a tiny
-//! training run that writes a complete run directory.
+//! The `recall` binary as a user runs it: task inspection, a task served over standard
+//! input and output, config errors, and a tiny training run that writes a complete run
+//! directory.
 
+use std::io::Write;
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::{Command, Output, Stdio};
 
 use serde_json::Value;
 
@@ -59,6 +61,39 @@ fn env_rollout_follows_an_actions_file() {
     let bad = recall(&["env", "rollout", "Pendulum", "--actions", "bad.jsonl"], dir.path());
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("bad.jsonl:1"), "{}", String::from_utf8_lossy(&bad.stderr));
+}
+
+#[test]
+fn env_stdio_serves_the_rollout_a_seed_and_actions_give_and_answers_bad_requests_with_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("actions.jsonl"), "[0.5]\n[-1.0]\n").unwrap();
+    let task = "InvertedPendulum/POMDP-FLK(0.2)";
+    let rollout =
+        stdout_lines(&recall(&["env", "rollout", task, "--seed", "4", "--actions", "actions.jsonl"], dir.path()));
+    let requests =
+        "{\"step\": [0.5]}\n{\"reset\": 4}\n{\"step\": [0.5, 1.0]}\nnot json\n{\"step\": [0.5]}\n{\"step\": [-1.0]}\n";
+    let mut child = Command::new(env!("CARGO_BIN_EXE_recall"))
+        .args(["env", "stdio", task])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child.stdin.take().unwrap().write_all(requests.as_bytes()).unwrap();
+    let replies = stdout_lines(&child.wait_with_output().unwrap());
+    assert_eq!(replies.len(), 7, "the spec, then one reply per request");
+    assert_eq!(replies[0]["spec"]["name"], task);
+    assert_eq!(replies[0]["spec"]["obs_dim"], 5);
+    let error = |i: usize| replies[i]["error"].as_str().unwrap_or_else(|| panic!("{}", replies[i])).to_string();
+    assert!(error(1).contains("line 1: step called on `InvertedPendulum` before reset"), "{}", error(1));
+    assert!(error(3).contains("line 3: action has 2 entries"), "{}", error(3));
+    assert!(error(4).contains("line 4: expected {\"reset\": SEED}"), "{}", error(4));
+    // Refused requests change nothing: the episode is the rollout's, step for step.
+    assert_eq!(replies[2]["observation"], rollout[0]["observation"]);
+    for (reply, step) in replies[5..].iter().zip(&rollout[1..]) {
+        for key in ["observation", "reward", "terminated", "truncated"] {
+            assert_eq!(reply[key], step[key], "{key}");
+        }
+    }
 }
 
 #[test]

@@ -11,6 +11,9 @@ InvertedPendulum and InvertedDoublePendulum, and gym's Pendulum-v1 (time limit 2
 `--start-steps 1000` as Recall's Pendulum grids), the task Recall's Pendulum copies, to
 check the two TD3s against each other on one simulator. `--flicker P` trains and tests on
 POMDP-FLK(P): the observation zeroed with probability P, as Recall's sensor model does.
+`--simulator recall` trains on Recall's own task instead (rapier3d, and Recall's sensor
+model for `--flicker`), through `recall env stdio`: the other way to put both TD3s on one
+simulator.
 `ActSaturation` in its progress table is Recall's: the share of the actor batch's action
 entries within 1% of a bound.
 
@@ -227,6 +230,53 @@ class GymPendulum:
         return obs, reward, terminated or truncated, info
 
 
+class RecallTask:
+    """Recall's own task, sensor model included, through `recall env stdio`: the same old
+    API as PyBullet's tasks, so the reference TD3 trains on Recall's rapier3d dynamics and
+    Recall's POMDPs, and the two TD3s can be set side by side on one simulator."""
+
+    def __init__(self, recall, name):
+        import subprocess
+
+        self.process = subprocess.Popen(
+            [recall, "env", "stdio", name], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1
+        )
+        spec = self._reply()["spec"]
+        self.name, self.max_episode_steps = spec["name"], spec["max_episode_steps"]
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (spec["obs_dim"],), np.float32)
+        self.action_space = gym.spaces.Box(
+            np.array(spec["action_low"], np.float32), np.array(spec["action_high"], np.float32)
+        )
+        self.next_seed, self.episodes = 0, 0
+
+    def _reply(self, request=None):
+        if request is not None:
+            self.process.stdin.write(json.dumps(request) + "\n")
+        line = self.process.stdout.readline()
+        if not line:
+            raise RuntimeError(f"`recall env stdio` exited with status {self.process.wait()}")
+        reply = json.loads(line)
+        if "error" in reply:
+            raise RuntimeError(f"recall env stdio: {reply['error']}")
+        return reply
+
+    def seed(self, seed):
+        self.next_seed, self.episodes = seed, 0
+
+    def reset(self):
+        """After `seed(s)` the resets take seeds s, s + 1, ..."""
+        reply = self._reply({"reset": self.next_seed + self.episodes})
+        self.episodes += 1
+        return np.array(reply["observation"], np.float32)
+
+    def step(self, action):
+        reply = self._reply({"step": [float(a) for a in action]})
+        info = {"truncated": reply["truncated"]}
+        if "distance" in reply:
+            info["distance"] = reply["distance"]
+        return np.array(reply["observation"], np.float32), reply["reward"], reply["terminated"] or reply["truncated"], info
+
+
 class Flicker:
     """POMDP-FLK(p) as Recall's sensor model has it: the whole observation is zeroed with
     probability `p`, at reset and after every step, from its own generator."""
@@ -262,8 +312,10 @@ TASKS["InvertedDoublePendulum"] = (pendulums.InvertedDoublePendulumBulletEnv, MA
 TASKS["Pendulum"] = (GymPendulum, 200)
 
 
-def exp_name(task):
+def exp_name(task, simulator="pybullet"):
     """The legend's name: which TD3, on whose simulator."""
+    if simulator == "recall":
+        return "TD3 reference (JAX, Recall's task)"
     return f"TD3 reference (JAX, {'gym' if task == 'Pendulum' else 'PyBullet'})"
 
 
@@ -303,7 +355,7 @@ def read_safetensors(path):
     }
 
 
-def save_checkpoint(out, task, sensor, seed, state, updates):
+def save_checkpoint(out, task, sensor, seed, state, updates, simulator):
     """Recall's TD3 checkpoint: the networks, their targets, Adam's moments, and the counts."""
     networks, optimiser = {}, {}
     for net in ["pi", "q1", "q2"]:
@@ -330,7 +382,7 @@ def save_checkpoint(out, task, sensor, seed, state, updates):
     (out / "checkpoints").mkdir(exist_ok=True)
     write_safetensors(out / "checkpoints" / "latest.safetensors", {**networks, **optimiser}, metadata)
     (out / "config.toml").write_text(
-        f'exp_name = "{exp_name(task)}"\nseed = {seed}\ntask = "{task}/{sensor}"\n\n[algo]\nname = "td3"\n'
+        f'exp_name = "{exp_name(task, simulator)}"\nseed = {seed}\ntask = "{task}/{sensor}"\n\n[algo]\nname = "td3"\n'
     )
 
 
@@ -405,23 +457,29 @@ def test_episodes(env, act, episodes, seed, max_steps=MAX_EPISODE_STEPS):
         env.seed(seed + episode)
         obs = env.reset()
         start = centre_x(env)
-        ret, length, done = 0.0, 0, False
+        ret, length, done, info = 0.0, 0, False, {}
         while not done and length < max_steps:
-            obs, reward, done, _ = env.step(act(obs))
+            obs, reward, done, info = env.step(act(obs))
             ret, length = ret + reward, length + 1
         returns.append(ret)
         lengths.append(length)
-        distances.append(centre_x(env) - start)
+        # Recall's tasks report their distance; PyBullet's are measured here.
+        distances.append(info["distance"] if "distance" in info else centre_x(env) - start)
     return returns, lengths, distances
 
 
-def train(task, steps, seed, steps_per_epoch, test_count, start_steps, flicker, out):
-    env_class, max_steps = TASKS[task]
-    env, test_env = env_class(), env_class()
-    sensor = "MDP"
-    if flicker is not None:
-        env, test_env = Flicker(env, flicker, 2 * seed), Flicker(test_env, flicker, 2 * seed + 1)
-        sensor = f"POMDP-FLK({flicker})"
+def train(task, steps, seed, steps_per_epoch, test_count, start_steps, flicker, out, recall=None):
+    """TD3 on PyBullet's `task`, or on Recall's when `recall` names its executable."""
+    sensor = "MDP" if flicker is None else f"POMDP-FLK({flicker})"
+    if recall is not None:
+        env, test_env = RecallTask(recall, f"{task}/{sensor}"), RecallTask(recall, f"{task}/{sensor}")
+        max_steps = env.max_episode_steps
+    else:
+        env_class, max_steps = TASKS[task]
+        env, test_env = env_class(), env_class()
+        if flicker is not None:
+            env, test_env = Flicker(env, flicker, 2 * seed), Flicker(test_env, flicker, 2 * seed + 1)
+    simulator = "pybullet" if recall is None else "recall"
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     rng = np.random.default_rng(seed)
     key = jax.random.PRNGKey(seed)
@@ -450,7 +508,10 @@ def train(task, steps, seed, steps_per_epoch, test_count, start_steps, flicker, 
 
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(
-        json.dumps({"exp_name": exp_name(task), "task": f"{task}/{sensor}", "seed": seed, "total_steps": steps}, indent=2)
+        json.dumps(
+            {"exp_name": exp_name(task, simulator), "task": f"{task}/{sensor}", "seed": seed, "total_steps": steps},
+            indent=2,
+        )
     )
     progress = open(out / "progress.txt", "w")
     header = None
@@ -510,7 +571,7 @@ def train(task, steps, seed, steps_per_epoch, test_count, start_steps, flicker, 
                 flush=True,
             )
             episode_returns, episode_lengths, losses = [], [], []
-            save_checkpoint(out, task, sensor, seed, state, int(state["q_step"]))
+            save_checkpoint(out, task, sensor, seed, state, int(state["q_step"]), simulator)
     (out / "done").write_text("")
 
 
@@ -523,6 +584,13 @@ def main():
     parser.add_argument("--test-episodes", type=int, default=5)
     parser.add_argument("--start-steps", type=int, default=START_STEPS)
     parser.add_argument("--flicker", type=float, metavar="P", help="train and test on POMDP-FLK(P)")
+    parser.add_argument(
+        "--simulator",
+        choices=["pybullet", "recall"],
+        default="pybullet",
+        help="train on PyBullet's task (gym's for Pendulum) or on Recall's, through `recall env stdio`",
+    )
+    parser.add_argument("--recall", default="target/release/recall", help="with --simulator recall: the executable")
     parser.add_argument("--out", type=pathlib.Path)
     parser.add_argument("--evaluate", type=pathlib.Path, metavar="RUN", help="a Recall TD3 run directory")
     parser.add_argument("--record", type=pathlib.Path, metavar="RUN", help="a run directory; needs --out FILE")
@@ -550,7 +618,15 @@ def main():
     if args.task is None or args.out is None:
         parser.error("training needs a task and --out")
     train(
-        args.task, args.steps, args.seed, args.steps_per_epoch, args.test_episodes, args.start_steps, args.flicker, args.out
+        args.task,
+        args.steps,
+        args.seed,
+        args.steps_per_epoch,
+        args.test_episodes,
+        args.start_steps,
+        args.flicker,
+        args.out,
+        args.recall if args.simulator == "recall" else None,
     )
 
 

@@ -292,6 +292,13 @@ pub enum EnvCommand {
         #[arg(long)]
         max_steps: Option<usize>,
     },
+    /// Serve a task over standard input and output, one JSON object per line, so a program
+    /// in another language can train on it: the task's spec first, then one reply for each
+    /// `{"reset": SEED}` or `{"step": [ACTION...]}`; a bad request gets `{"error": ...}`.
+    Stdio {
+        /// A task name with an optional sensor model, e.g. `InvertedPendulum/POMDP-FLK(0.2)`.
+        task: String,
+    },
 }
 
 impl Cli {
@@ -333,5 +340,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Env(EnvCommand::Rollout { task, seed, actions, max_steps }) => {
             commands::env::rollout(&task, seed, actions.as_deref(), max_steps)
         }
+        Command::Env(EnvCommand::Stdio { task }) => commands::env::stdio(&task),
     }
 }

@@ -1,5 +1,6 @@
-//! `recall env list` and `recall env rollout`: look at tasks, and check one against
-//! another simulator step by step.
+//! `recall env list`, `recall env rollout` and `recall env stdio`: look at tasks, check
+//! one against another simulator step by step, and lend one to a program in another
+//! language.
 
 use std::io::{BufRead, Write};
 use std::path::Path;
@@ -8,6 +9,7 @@ use anyhow::{Context, bail};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use recall_env::{TaskId, TaskSpec, build, known_tasks};
+use serde::Deserialize;
 use serde_json::json;
 
 pub fn list(as_json: bool) -> anyhow::Result<()> {
@@ -131,6 +133,60 @@ pub fn rollout(task: &str, seed: u64, actions: Option<&Path>, max_steps: Option<
         if outcome.done() {
             break;
         }
+    }
+    Ok(())
+}
+
+/// A request to `recall env stdio`.
+#[derive(Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+enum StdioRequest {
+    Reset(u64),
+    Step(Vec<f32>),
+}
+
+/// Answers reset and step requests on standard input until it closes. A request that
+/// cannot be served (malformed, an action of the wrong size, a step after the episode
+/// ended) is answered with an error and changes nothing.
+pub fn stdio(task: &str) -> anyhow::Result<()> {
+    let id: TaskId = task.parse()?;
+    let mut env = build(&id);
+    let spec = env.spec().clone();
+    let mut out = std::io::stdout().lock();
+    writeln!(out, "{}", json!({ "spec": spec_json(&spec) }))?;
+    out.flush()?;
+    let mut obs = vec![0.0f32; spec.obs_dim];
+    for (index, line) in std::io::stdin().lock().lines().enumerate() {
+        let line = line.context("reading standard input")?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let reply = match serde_json::from_str::<StdioRequest>(&line) {
+            Err(error) => {
+                json!({ "error": format!("line {}: expected {{\"reset\": SEED}} or {{\"step\": [ACTION...]}}: {error}", index + 1) })
+            }
+            Ok(StdioRequest::Reset(seed)) => match env.reset(seed, &mut obs) {
+                Ok(()) => json!({ "observation": obs }),
+                Err(error) => json!({ "error": format!("line {}: {error}", index + 1) }),
+            },
+            Ok(StdioRequest::Step(action)) => match env.step(&action, &mut obs) {
+                Ok(step) => {
+                    let mut reply = json!({
+                        "observation": obs,
+                        "reward": step.reward,
+                        "terminated": step.terminated,
+                        "truncated": step.truncated,
+                    });
+                    if let Some(distance) = step.distance {
+                        reply["distance"] = json!(distance);
+                    }
+                    reply
+                }
+                Err(error) => json!({ "error": format!("line {}: {error}", index + 1) }),
+            },
+        };
+        writeln!(out, "{reply}")?;
+        out.flush()?;
     }
     Ok(())
 }
