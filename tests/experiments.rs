@@ -245,6 +245,11 @@ fn the_table_of_hand_made_runs_has_the_hand_computed_numbers() {
     assert!(stdout.contains("| task | LSTM-TD3(5) | TD3 |\n| --- | --- | --- |\n"), "{stdout}");
     assert!(stdout.contains("| Pendulum/MDP | **-70.0 ± 16.3** | -100.0 ± 20.0 |\n"), "{stdout}");
     assert!(stdout.contains("| Pendulum/POMDP-FLK(0.2) | **-200.0 ± 50.0** | -400.0 ± 0.0 |\n"), "{stdout}");
+    // The last epoch instead of the best: TD3's -200 and -90 (the nan epoch is skipped).
+    let (stdout, _) = succeeded(&recall(&["table", "runs", "--last", "1"], dir));
+    assert!(stdout.starts_with("Average test return over the last 1 epochs"), "{stdout}");
+    assert!(stdout.contains("| Pendulum/MDP | **-70.0 ± 16.3** | -145.0 ± 55.0 |\n"), "{stdout}");
+    assert!(failed(&recall(&["table", "runs", "--last", "0"], dir)).contains("--last"));
     succeeded(&recall(&["table", "runs", "--csv", "table.csv"], dir));
     let csv = std::fs::read_to_string(dir.join("table.csv")).unwrap();
     let lines: Vec<&str> = csv.lines().collect();

@@ -1,7 +1,8 @@
 //! The paper's table of results: for each algorithm (`exp_name`) and task version, the
 //! maximum over epochs of each run's average test return (`AverageTestEpRet`), then the
 //! mean ± standard deviation of those maxima over the runs (the seeds). The best mean
-//! of each task version is in bold, as in the paper.
+//! of each task version is in bold, as in the paper. The same table can be made of each
+//! run's mean over its last epochs instead, which a lucky epoch does not lift.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::PathBuf;
@@ -12,11 +13,43 @@ use crate::{LabError, mean_std};
 /// The progress column the table is made of.
 pub const TEST_RETURN: &str = "AverageTestEpRet";
 
+/// What each run contributes to its cell.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RunStatistic {
+    /// The maximum over epochs of the average test return: the paper's table.
+    BestEpoch,
+    /// The mean of the average test return over the run's last `n` epochs that have one.
+    LastEpochs(usize),
+}
+
+impl RunStatistic {
+    fn of(self, returns: &[f64]) -> Option<f64> {
+        match self {
+            Self::BestEpoch => returns.iter().copied().reduce(f64::max),
+            Self::LastEpochs(n) => {
+                let last = &returns[returns.len().saturating_sub(n)..];
+                (!last.is_empty()).then(|| last.iter().sum::<f64>() / last.len() as f64)
+            }
+        }
+    }
+
+    fn caption(self) -> String {
+        match self {
+            Self::BestEpoch => format!("Maximum average test return (the maximum over epochs of {TEST_RETURN})"),
+            Self::LastEpochs(n) => {
+                format!(
+                    "Average test return over the last {n} epochs (the mean over each run's last {n} epochs of {TEST_RETURN})"
+                )
+            }
+        }
+    }
+}
+
 /// One algorithm on one task version.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Cell {
-    /// Each run's maximum average test return.
-    pub maxima: Vec<f64>,
+    /// Each run's statistic: its maximum average test return, or its last epochs' mean.
+    pub per_run: Vec<f64>,
     pub mean: f64,
     pub std: f64,
 }
@@ -31,35 +64,36 @@ pub struct ResultTable {
     cells: BTreeMap<(String, String), Cell>,
     /// Runs left out because no epoch has a test return yet.
     pub without_test_return: Vec<PathBuf>,
+    statistic: RunStatistic,
 }
 
 impl ResultTable {
-    pub fn from_runs(runs: &[RunRecord]) -> Result<Self, LabError> {
-        let mut maxima: BTreeMap<(String, String), Vec<f64>> = BTreeMap::new();
+    pub fn from_runs(runs: &[RunRecord], statistic: RunStatistic) -> Result<Self, LabError> {
+        let mut per_run: BTreeMap<(String, String), Vec<f64>> = BTreeMap::new();
         let mut without_test_return = Vec::new();
         for run in runs {
             let returns = run.progress.column(TEST_RETURN).ok_or_else(|| LabError::RunDir {
                 dir: run.dir.clone(),
                 message: format!("progress.txt has no {TEST_RETURN} column"),
             })?;
-            let best = returns.into_iter().filter(|v| v.is_finite()).reduce(f64::max);
-            match best {
-                Some(best) => maxima.entry((run.task.clone(), run.exp_name.clone())).or_default().push(best),
+            let returns: Vec<f64> = returns.into_iter().filter(|v| v.is_finite()).collect();
+            match statistic.of(&returns) {
+                Some(value) => per_run.entry((run.task.clone(), run.exp_name.clone())).or_default().push(value),
                 None => without_test_return.push(run.dir.clone()),
             }
         }
         let mut tasks: Vec<String> =
-            maxima.keys().map(|(t, _)| t.clone()).collect::<BTreeSet<_>>().into_iter().collect();
+            per_run.keys().map(|(t, _)| t.clone()).collect::<BTreeSet<_>>().into_iter().collect();
         tasks.sort_by_key(|t| task_version_order(t));
-        let algorithms = maxima.keys().map(|(_, a)| a.clone()).collect::<BTreeSet<_>>().into_iter().collect();
-        let cells = maxima
+        let algorithms = per_run.keys().map(|(_, a)| a.clone()).collect::<BTreeSet<_>>().into_iter().collect();
+        let cells = per_run
             .into_iter()
-            .map(|(key, maxima)| {
-                let (mean, std) = mean_std(&maxima);
-                (key, Cell { maxima, mean, std })
+            .map(|(key, per_run)| {
+                let (mean, std) = mean_std(&per_run);
+                (key, Cell { per_run, mean, std })
             })
             .collect();
-        Ok(Self { tasks, algorithms, cells, without_test_return })
+        Ok(Self { tasks, algorithms, cells, without_test_return, statistic })
     }
 
     pub fn cell(&self, task: &str, algorithm: &str) -> Option<&Cell> {
@@ -73,15 +107,15 @@ impl ResultTable {
 
     /// A caption line, then the table; one decimal, `–` where an algorithm has no run.
     pub fn markdown(&self) -> String {
-        let counts: BTreeSet<usize> = self.cells.values().map(|c| c.maxima.len()).collect();
+        let counts: BTreeSet<usize> = self.cells.values().map(|c| c.per_run.len()).collect();
         let seeds = match (counts.first(), counts.last()) {
             (Some(a), Some(b)) if a == b => format!("{a} seed{}", if *a == 1 { "" } else { "s" }),
             (Some(a), Some(b)) => format!("{a} to {b} seeds (the CSV's `runs` column has each count)"),
             _ => "no seeds".to_string(),
         };
         let mut out = format!(
-            "Maximum average test return (the maximum over epochs of {TEST_RETURN}), mean ± standard deviation \
-             over {seeds}; the best of each task version in bold.\n\n"
+            "{}, mean ± standard deviation over {seeds}; the best of each task version in bold.\n\n",
+            self.statistic.caption()
         );
         out += &format!("| task | {} |\n", self.algorithms.join(" | "));
         out += &format!("| --- |{}\n", " --- |".repeat(self.algorithms.len()));
@@ -113,7 +147,7 @@ impl ResultTable {
                         "{},{},{},{},{},{}\n",
                         fields[0],
                         fields[1],
-                        c.maxima.len(),
+                        c.per_run.len(),
                         c.mean,
                         c.std,
                         c.mean == best
@@ -156,12 +190,12 @@ mod tests {
             run("TD3", "Pendulum/POMDP-FLK(0.2)", 0, &[-700.0]),
             run("TD3", "Pendulum/POMDP-RV", 0, &[f64::NAN]),
         ];
-        let table = ResultTable::from_runs(&runs).unwrap();
+        let table = ResultTable::from_runs(&runs, RunStatistic::BestEpoch).unwrap();
         assert_eq!(table.tasks, ["Pendulum/MDP", "Pendulum/POMDP-FLK(0.2)"]);
         assert_eq!(table.algorithms, ["LSTM-TD3(5)", "TD3"]);
         let td3 = table.cell("Pendulum/MDP", "TD3").unwrap();
         // Maxima -200 and -100: mean -150, population std 50.
-        assert_eq!((td3.maxima.as_slice(), td3.mean, td3.std), (&[-200.0, -100.0][..], -150.0, 50.0));
+        assert_eq!((td3.per_run.as_slice(), td3.mean, td3.std), (&[-200.0, -100.0][..], -150.0, 50.0));
         assert_eq!(table.without_test_return, [PathBuf::from("TD3-Pendulum/POMDP-RV-0")]);
         let markdown = table.markdown();
         assert!(markdown.contains("over 1 to 2 seeds"), "{markdown}");
@@ -174,13 +208,22 @@ mod tests {
              Pendulum/MDP,TD3,2,-150,50,true\n\
              Pendulum/POMDP-FLK(0.2),TD3,1,-700,0,true\n"
         );
+
+        // The last two epochs with a return: (-200 - 300) / 2 and (-800 - 100) / 2.
+        let last = ResultTable::from_runs(&runs, RunStatistic::LastEpochs(2)).unwrap();
+        let td3 = last.cell("Pendulum/MDP", "TD3").unwrap();
+        assert_eq!((td3.per_run.as_slice(), td3.mean, td3.std), (&[-250.0, -450.0][..], -350.0, 100.0));
+        assert_eq!(last.cell("Pendulum/MDP", "LSTM-TD3(5)").unwrap().per_run, [-400.0], "fewer epochs than asked");
+        let markdown = last.markdown();
+        assert!(markdown.starts_with("Average test return over the last 2 epochs"), "{markdown}");
+        assert!(markdown.contains("| Pendulum/MDP | -400.0 ± 0.0 | **-350.0 ± 100.0** |"), "{markdown}");
     }
 
     #[test]
     fn a_run_without_the_test_return_column_is_named() {
         let mut bad = run("TD3", "Pendulum/MDP", 0, &[1.0]);
         bad.progress.columns[1] = "Other".into();
-        let error = ResultTable::from_runs(&[bad]).unwrap_err().to_string();
+        let error = ResultTable::from_runs(&[bad], RunStatistic::BestEpoch).unwrap_err().to_string();
         assert!(error.contains("TD3-Pendulum/MDP-0") && error.contains("no AverageTestEpRet column"), "{error}");
     }
 

@@ -135,6 +135,10 @@ pub struct TableArgs {
     /// Write the Markdown table to this file instead of printing it.
     #[arg(long)]
     pub markdown: Option<PathBuf>,
+    /// Make each run's entry the mean of its last N epochs' test return instead of its
+    /// best epoch's (the paper's statistic, which a lucky epoch lifts).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
+    pub last: Option<u32>,
 }
 
 #[derive(Debug, clap::Args)]
