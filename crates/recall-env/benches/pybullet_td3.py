@@ -40,6 +40,7 @@ import argparse
 import json
 import pathlib
 import struct
+import subprocess
 import time
 
 import jax
@@ -236,8 +237,6 @@ class RecallTask:
     Recall's POMDPs, and the two TD3s can be set side by side on one simulator."""
 
     def __init__(self, recall, name):
-        import subprocess
-
         self.process = subprocess.Popen(
             [recall, "env", "stdio", name], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1
         )
