@@ -245,6 +245,17 @@ fn the_table_of_hand_made_runs_has_the_hand_computed_numbers() {
     assert!(stdout.contains("| task | LSTM-TD3(5) | TD3 |\n| --- | --- | --- |\n"), "{stdout}");
     assert!(stdout.contains("| Pendulum/MDP | **-70.0 ± 16.3** | -100.0 ± 20.0 |\n"), "{stdout}");
     assert!(stdout.contains("| Pendulum/POMDP-FLK(0.2) | **-200.0 ± 50.0** | -400.0 ± 0.0 |\n"), "{stdout}");
+    // A run that stops short of its total steps is named; one that reaches them is not.
+    let with_total = |run: &str, total: u64| {
+        let config = serde_json::json!({ "exp_name": "LSTM-TD3(5)", "task": "Pendulum/POMDP-FLK(0.2)", "train": { "total_steps": total } });
+        std::fs::write(runs.join(run).join("config.json"), config.to_string()).unwrap();
+    };
+    with_total("b/lstm-flk-0", 3000);
+    with_total("b/lstm-flk-1", 2000);
+    let (_, stderr) = succeeded(&recall(&["table", "runs"], dir));
+    assert!(stderr.contains("note: 1 runs end before their train.total_steps"), "{stderr}");
+    assert!(stderr.contains("lstm-flk-0") && !stderr.contains("lstm-flk-1"), "{stderr}");
+
     // The last epoch instead of the best: TD3's -200 and -90 (the nan epoch is skipped).
     let (stdout, _) = succeeded(&recall(&["table", "runs", "--last", "1"], dir));
     assert!(stdout.starts_with("Average test return over the last 1 epochs"), "{stdout}");

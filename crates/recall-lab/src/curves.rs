@@ -103,6 +103,7 @@ mod tests {
             dir: PathBuf::from(format!("run{seed}")),
             exp_name: "TD3".into(),
             task: task.into(),
+            total_steps: None,
             progress: ProgressTable {
                 columns: vec![STEPS.into(), "AverageTestEpRet".into(), "AverageActExtractedMemory".into()],
                 rows: rows.iter().map(|r| r.to_vec()).collect(),

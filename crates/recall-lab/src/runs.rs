@@ -6,6 +6,7 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::curves::STEPS;
 use crate::{LabError, read_file};
 
 pub const PROGRESS_FILE: &str = "progress.txt";
@@ -58,6 +59,8 @@ pub struct RunRecord {
     pub exp_name: String,
     /// The task version, e.g. `Pendulum/POMDP-FLK(0.2)`.
     pub task: String,
+    /// The environment steps the run was set to take (`train.total_steps`), if it says.
+    pub total_steps: Option<f64>,
     pub progress: ProgressTable,
 }
 
@@ -75,7 +78,17 @@ impl RunRecord {
         };
         let progress = ProgressTable::parse(&read_file(&dir.join(PROGRESS_FILE))?)
             .map_err(|e| problem(format!("{PROGRESS_FILE}: {e}")))?;
-        Ok(Self { dir: dir.to_path_buf(), exp_name: text("exp_name")?, task: text("task")?, progress })
+        // Recall's runs nest it under `train`; the reference's scripts write it at the top.
+        let total_steps = config["train"]["total_steps"].as_f64().or_else(|| config["total_steps"].as_f64());
+        Ok(Self { dir: dir.to_path_buf(), exp_name: text("exp_name")?, task: text("task")?, total_steps, progress })
+    }
+
+    /// Whether the run's last epoch comes before its total steps: a run still going, or
+    /// one that stopped early. A run that does not say how far it goes is not short.
+    pub fn is_short(&self) -> bool {
+        let Some(total) = self.total_steps else { return false };
+        let last = self.progress.column(STEPS).and_then(|steps| steps.last().copied());
+        last.is_none_or(|last| last < total)
     }
 }
 

@@ -174,6 +174,7 @@ mod tests {
             dir: PathBuf::from(format!("{exp_name}-{task}-{seed}")),
             exp_name: exp_name.into(),
             task: task.into(),
+            total_steps: None,
             progress: ProgressTable {
                 columns: vec!["Epoch".into(), TEST_RETURN.into()],
                 rows: test_returns.iter().enumerate().map(|(i, r)| vec![i as f64 + 1.0, *r]).collect(),

@@ -17,6 +17,16 @@ pub fn run(args: TableArgs) -> anyhow::Result<()> {
     for dir in &table.without_test_return {
         eprintln!("left out {}: no epoch has a test return yet", dir.display());
     }
+    let short: Vec<String> =
+        runs.iter().filter(|run| run.is_short()).map(|run| run.dir.display().to_string()).collect();
+    if !short.is_empty() {
+        eprintln!(
+            "note: {} runs end before their train.total_steps (still going, or stopped early), and count with the \
+             epochs they have: {}",
+            short.len(),
+            short.join(", ")
+        );
+    }
     if table.tasks.is_empty() {
         anyhow::bail!("none of the {} runs has a test return yet", runs.len());
     }
