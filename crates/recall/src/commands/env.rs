@@ -8,7 +8,7 @@ use std::path::Path;
 use anyhow::{Context, bail};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use recall_env::{TaskId, TaskSpec, build, known_tasks};
+use recall_env::{Step, TaskId, TaskSpec, build, known_tasks};
 use serde::Deserialize;
 use serde_json::json;
 
@@ -118,23 +118,30 @@ pub fn rollout(task: &str, seed: u64, actions: Option<&Path>, max_steps: Option<
     for step in 1..=limit {
         let Some(action) = source.next(&spec)? else { break };
         let outcome = env.step(&action, &mut obs).with_context(|| format!("step {step}"))?;
-        let mut line = json!({
-            "step": step,
-            "action": action,
-            "observation": obs,
-            "reward": outcome.reward,
-            "terminated": outcome.terminated,
-            "truncated": outcome.truncated,
-        });
-        if let Some(distance) = outcome.distance {
-            line["distance"] = json!(distance);
-        }
+        let mut line = step_json(&obs, &outcome);
+        line["step"] = json!(step);
+        line["action"] = json!(action);
         writeln!(out, "{line}")?;
         if outcome.done() {
             break;
         }
     }
     Ok(())
+}
+
+/// What a step gives: the observation after it, the reward, how the episode stands, and
+/// the distance for tasks that travel.
+fn step_json(obs: &[f32], step: &Step) -> serde_json::Value {
+    let mut line = json!({
+        "observation": obs,
+        "reward": step.reward,
+        "terminated": step.terminated,
+        "truncated": step.truncated,
+    });
+    if let Some(distance) = step.distance {
+        line["distance"] = json!(distance);
+    }
+    line
 }
 
 /// A request to `recall env stdio`.
@@ -170,18 +177,7 @@ pub fn stdio(task: &str) -> anyhow::Result<()> {
                 Err(error) => json!({ "error": format!("line {}: {error}", index + 1) }),
             },
             Ok(StdioRequest::Step(action)) => match env.step(&action, &mut obs) {
-                Ok(step) => {
-                    let mut reply = json!({
-                        "observation": obs,
-                        "reward": step.reward,
-                        "terminated": step.terminated,
-                        "truncated": step.truncated,
-                    });
-                    if let Some(distance) = step.distance {
-                        reply["distance"] = json!(distance);
-                    }
-                    reply
-                }
+                Ok(step) => step_json(&obs, &step),
                 Err(error) => json!({ "error": format!("line {}: {error}", index + 1) }),
             },
         };
