@@ -70,6 +70,7 @@ fn env_stdio_serves_the_rollout_a_seed_and_actions_give_and_answers_bad_requests
     let task = "InvertedPendulum/POMDP-FLK(0.2)";
     let rollout =
         stdout_lines(&recall(&["env", "rollout", task, "--seed", "4", "--actions", "actions.jsonl"], dir.path()));
+    assert_eq!(rollout.len(), 3, "the reset and both actions");
     let requests =
         "{\"step\": [0.5]}\n{\"reset\": 4}\n{\"step\": [0.5, 1.0]}\nnot json\n{\"step\": [0.5]}\n{\"step\": [-1.0]}\n";
     let mut child = Command::new(env!("CARGO_BIN_EXE_recall"))
@@ -157,6 +158,6 @@ fn a_tiny_training_run_writes_its_run_directory() {
     let kernel = config["matrix_kernel"].as_str().unwrap();
     assert!(["avx512f", "fma", "scalar", std::env::consts::ARCH].contains(&kernel), "{kernel}");
     let signature = config["task_signature"].as_array().unwrap();
-    assert_eq!(signature.len(), 120, "a reward and an observation norm for each of 60 steps");
+    assert_eq!(signature.len(), 300, "five values for each of 60 steps");
     assert!(run.join("config.toml").exists() && run.join("checkpoints/latest.safetensors").exists());
 }

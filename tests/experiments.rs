@@ -97,15 +97,21 @@ fn a_tiny_grid_runs_resumes_and_gives_a_table_plots_and_evaluations() {
     let error = failed(&recall(&["experiment", "changed.toml", "--out", grid_arg, "--dry-run"], dir));
     assert!(error.contains("differs from the grid's in `train.total_steps`"), "{error}");
 
-    // So is a finished run made on other dynamics of its task, as its signature tells.
+    // A finished run made on other dynamics of its task, as its signature tells, is named
+    // with where the signatures part, and kept.
     let config_json = grid.join(RUNS[2]).join("config.json");
     let kept = std::fs::read_to_string(&config_json).unwrap();
     let mut config: serde_json::Value = serde_json::from_str(&kept).unwrap();
     let first = &mut config["task_signature"][0];
     *first = serde_json::json!(first.as_f64().unwrap() * 1.01 - 0.1);
     std::fs::write(&config_json, config.to_string()).unwrap();
-    let error = failed(&recall(&["experiment", CI_GRID, "--out", grid_arg, "--dry-run"], dir));
-    assert!(error.contains(RUNS[2]) && error.contains("made on other dynamics of Pendulum/"), "{error}");
+    let (stdout, stderr) = succeeded(&recall(&["experiment", CI_GRID, "--out", grid_arg, "--dry-run"], dir));
+    assert!(stderr.contains("8 runs, 8 finished, 0 to run"), "{stderr}");
+    let warning = stderr.lines().find(|l| l.starts_with("warning: ")).unwrap_or_else(|| panic!("{stderr}"));
+    assert!(warning.contains(RUNS[2]) && warning.contains("other dynamics of Pendulum/"), "{warning}");
+    assert!(warning.contains("step 1's reward was"), "{warning}");
+    assert_eq!(stderr.matches("warning: ").count(), 1, "{stderr}");
+    assert_eq!(stdout.lines().filter(|l| l.starts_with("finished\t")).count(), 8, "{stdout}");
     std::fs::write(&config_json, kept).unwrap();
 
     // The table: one row per sensor model, one column per algorithm, two seeds each.
@@ -256,10 +262,12 @@ fn the_table_of_hand_made_runs_has_the_hand_computed_numbers() {
     assert!(stderr.contains("note: 1 runs end before their train.total_steps"), "{stderr}");
     assert!(stderr.contains("lstm-flk-0") && !stderr.contains("lstm-flk-1"), "{stderr}");
 
-    // The last epoch instead of the best: TD3's -200 and -90 (the nan epoch is skipped).
-    let (stdout, _) = succeeded(&recall(&["table", "runs", "--last", "1"], dir));
-    assert!(stdout.starts_with("Average test return over the last 1 epochs"), "{stdout}");
-    assert!(stdout.contains("| Pendulum/MDP | **-70.0 ± 16.3** | -145.0 ± 55.0 |\n"), "{stdout}");
+    // The last two epochs instead of the best. TD3 on MDP: (-120 - 200) / 2 and (-80 - 90) / 2,
+    // mean -122.5, std 37.5. LSTM-TD3(5): -90 (its nan epoch is skipped), -85 and -50, mean
+    // -75, std sqrt(950/3) = 17.8.
+    let (stdout, _) = succeeded(&recall(&["table", "runs", "--last", "2"], dir));
+    assert!(stdout.starts_with("Average test return over the last 2 epochs"), "{stdout}");
+    assert!(stdout.contains("| Pendulum/MDP | **-75.0 ± 17.8** | -122.5 ± 37.5 |\n"), "{stdout}");
     assert!(failed(&recall(&["table", "runs", "--last", "0"], dir)).contains("--last"));
     succeeded(&recall(&["table", "runs", "--csv", "table.csv"], dir));
     let csv = std::fs::read_to_string(dir.join("table.csv")).unwrap();

@@ -233,25 +233,29 @@ class GymPendulum:
 
 class RecallTask:
     """Recall's own task, sensor model included, through `recall env stdio`: the same old
-    API as PyBullet's tasks, so the reference TD3 trains on Recall's rapier3d dynamics and
-    Recall's POMDPs, and the two TD3s can be set side by side on one simulator."""
+    API as PyBullet's tasks, actions in [-1, 1] scaled onto the task's bounds, so the
+    reference TD3 trains on Recall's rapier3d dynamics and Recall's POMDPs, and the two TD3s
+    can be set side by side on one simulator. `stream` keeps the reset seeds of the
+    training and the test environment apart, as Recall's own streams do."""
 
-    def __init__(self, recall, name):
+    def __init__(self, recall, name, stream):
         self.process = subprocess.Popen(
             [recall, "env", "stdio", name], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1
         )
         spec = self._reply()["spec"]
         self.name, self.max_episode_steps = spec["name"], spec["max_episode_steps"]
+        self.low, self.high = np.array(spec["action_low"]), np.array(spec["action_high"])
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (spec["obs_dim"],), np.float32)
-        self.action_space = gym.spaces.Box(
-            np.array(spec["action_low"], np.float32), np.array(spec["action_high"], np.float32)
-        )
-        self.next_seed, self.episodes = 0, 0
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (len(self.low),), np.float32)
+        self.stream, self.run_seed, self.episodes = stream, 0, 0
 
     def _reply(self, request=None):
-        if request is not None:
-            self.process.stdin.write(json.dumps(request) + "\n")
-        line = self.process.stdout.readline()
+        try:
+            if request is not None:
+                self.process.stdin.write(json.dumps(request) + "\n")
+            line = self.process.stdout.readline()
+        except BrokenPipeError:
+            line = ""
         if not line:
             raise RuntimeError(f"`recall env stdio` exited with status {self.process.wait()}")
         reply = json.loads(line)
@@ -260,16 +264,22 @@ class RecallTask:
         return reply
 
     def seed(self, seed):
-        self.next_seed, self.episodes = seed, 0
+        self.run_seed, self.episodes = seed, 0
 
     def reset(self):
-        """After `seed(s)` the resets take seeds s, s + 1, ..."""
-        reply = self._reply({"reset": self.next_seed + self.episodes})
+        """The k-th reset after `seed(s)` takes a seed drawn from (stream, s, k): distinct
+        across streams, seeds and episodes."""
+        reset_seed = np.random.SeedSequence([self.stream, self.run_seed, self.episodes]).generate_state(1, np.uint64)
+        reply = self._reply({"reset": int(reset_seed[0])})
         self.episodes += 1
         return np.array(reply["observation"], np.float32)
 
     def step(self, action):
-        reply = self._reply({"step": [float(a) for a in action]})
+        action = np.asarray(action, np.float64)
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"the actor gave a non-finite action {action}")
+        scaled = self.low + (action + 1.0) / 2.0 * (self.high - self.low)
+        reply = self._reply({"step": [float(a) for a in scaled]})
         info = {"truncated": reply["truncated"]}
         if "distance" in reply:
             info["distance"] = reply["distance"]
@@ -471,7 +481,7 @@ def train(task, steps, seed, steps_per_epoch, test_count, start_steps, flicker, 
     """TD3 on PyBullet's `task`, or on Recall's when `recall` names its executable."""
     sensor = "MDP" if flicker is None else f"POMDP-FLK({flicker})"
     if recall is not None:
-        env, test_env = RecallTask(recall, f"{task}/{sensor}"), RecallTask(recall, f"{task}/{sensor}")
+        env, test_env = RecallTask(recall, f"{task}/{sensor}", 0), RecallTask(recall, f"{task}/{sensor}", 1)
         max_steps = env.max_episode_steps
     else:
         env_class, max_steps = TASKS[task]

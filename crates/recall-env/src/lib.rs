@@ -21,4 +21,4 @@ pub mod tasks;
 pub use env::{ActionBounds, Env, EnvError, Step, TaskSpec};
 pub use registry::{RegistryError, TaskId, build, known_tasks};
 pub use sensor::{SensorError, SensorModel, SensorStage};
-pub use signature::{dynamics_signature, signatures_agree};
+pub use signature::{dynamics_signature, signature_difference};

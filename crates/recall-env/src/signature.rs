@@ -3,7 +3,8 @@
 //! the next can tell a run made on other dynamics (a changed model, reward or sensor
 //! model) from one made on today's. Signatures are compared with a tolerance: the same
 //! dynamics on another CPU can differ in the last bits (glibc picks FMA or plain `sin`,
-//! `exp`… at run time).
+//! `exp`… at run time), and a chaotic rollout can grow such differences, so a difference
+//! is reported, not taken as proof.
 
 use crate::env::EnvError;
 use crate::registry::{TaskId, build};
@@ -12,12 +13,17 @@ use crate::registry::{TaskId, build};
 /// and a reset.
 const ROLLOUT_STEPS: usize = 60;
 
-/// Two signatures agree when every entry does to this share of its size (at least 1).
+/// What each step adds to the signature, in order.
+const PER_STEP: [&str; 5] = ["reward", "terminated", "truncated", "observation norm", "weighted observation sum"];
+
+/// Two entries agree when they differ by at most this share of the larger of them, or by
+/// this much where both are below 1.
 const TOLERANCE: f64 = 1e-4;
 
-/// For each step of a rollout from reset seed 0 under a fixed sweep of actions across the
-/// bounds: the reward, then the observation's Euclidean norm. An episode that ends is
-/// followed by the next reset seed.
+/// For each step of a rollout from a fixed reset seed under a fixed sweep of actions
+/// across the bounds, the values [`PER_STEP`] names. The weighted sum, Σ (i + 1)·oᵢ, sees
+/// what the norm cannot, such as a sign or two entries swapped. An episode that ends is
+/// followed by a reset with the next seed.
 pub fn dynamics_signature(task: &TaskId) -> Result<Vec<f64>, EnvError> {
     let mut env = build(task);
     let spec = env.spec().clone();
@@ -25,7 +31,7 @@ pub fn dynamics_signature(task: &TaskId) -> Result<Vec<f64>, EnvError> {
     let mut action = vec![0.0; spec.act_dim];
     let mut episode = 0;
     env.reset(episode, &mut obs)?;
-    let mut signature = Vec::with_capacity(2 * ROLLOUT_STEPS);
+    let mut signature = Vec::with_capacity(PER_STEP.len() * ROLLOUT_STEPS);
     for t in 0..ROLLOUT_STEPS {
         for (j, a) in action.iter_mut().enumerate() {
             let (low, high) = (spec.action_bounds.low[j], spec.action_bounds.high[j]);
@@ -33,8 +39,10 @@ pub fn dynamics_signature(task: &TaskId) -> Result<Vec<f64>, EnvError> {
             *a = 0.5 * (low + high) + 0.5 * (high - low) * sweep;
         }
         let step = env.step(&action, &mut obs)?;
-        signature.push(step.reward);
-        signature.push(obs.iter().map(|&o| f64::from(o).powi(2)).sum::<f64>().sqrt());
+        let norm = obs.iter().map(|&o| f64::from(o).powi(2)).sum::<f64>().sqrt();
+        let weighted: f64 = obs.iter().enumerate().map(|(i, &o)| (i + 1) as f64 * f64::from(o)).sum();
+        let flag = |on: bool| if on { 1.0 } else { 0.0 };
+        signature.extend([step.reward, flag(step.terminated), flag(step.truncated), norm, weighted]);
         if step.terminated || step.truncated {
             episode += 1;
             env.reset(episode, &mut obs)?;
@@ -43,9 +51,19 @@ pub fn dynamics_signature(task: &TaskId) -> Result<Vec<f64>, EnvError> {
     Ok(signature)
 }
 
-/// Whether two signatures come from the same dynamics.
-pub fn signatures_agree(a: &[f64], b: &[f64]) -> bool {
-    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() <= TOLERANCE * x.abs().max(y.abs()).max(1.0))
+/// Where a recorded signature and the current one part, in words; `None` when they agree
+/// to within [`TOLERANCE`].
+pub fn signature_difference(recorded: &[f64], current: &[f64]) -> Option<String> {
+    if recorded.len() != current.len() {
+        return Some(format!("{} entries recorded, {} now", recorded.len(), current.len()));
+    }
+    let (entry, (was, now)) = recorded
+        .iter()
+        .zip(current)
+        .enumerate()
+        .find(|(_, (x, y))| (*x - *y).abs() > TOLERANCE * x.abs().max(y.abs()).max(1.0))?;
+    let (step, value) = (entry / PER_STEP.len() + 1, PER_STEP[entry % PER_STEP.len()]);
+    Some(format!("step {step}'s {value} was {was}, is {now}"))
 }
 
 #[cfg(test)]
@@ -59,18 +77,24 @@ mod tests {
     #[test]
     fn a_signature_repeats_and_tells_tasks_and_sensor_models_apart() {
         let pendulum = signature("InvertedPendulum");
-        assert_eq!(pendulum.len(), 2 * ROLLOUT_STEPS);
-        assert!(signatures_agree(&pendulum, &signature("InvertedPendulum")));
-        assert!(!signatures_agree(&pendulum, &signature("InvertedPendulum/POMDP-RN(0.1)")));
-        assert!(!signatures_agree(&pendulum, &signature("InvertedPendulum/POMDP-FLK(0.2)")));
-        assert!(!signatures_agree(&signature("Pendulum"), &signature("Pendulum(max_steps=10)")));
+        assert_eq!(pendulum.len(), PER_STEP.len() * ROLLOUT_STEPS);
+        assert!(pendulum.chunks(PER_STEP.len()).any(|step| step[1] == 1.0), "the rollout sees the pole fall");
+        assert_eq!(signature_difference(&pendulum, &signature("InvertedPendulum")), None);
+        for other in ["InvertedPendulum/POMDP-RN(0.1)", "InvertedPendulum/POMDP-FLK(0.2)", "InvertedDoublePendulum"] {
+            assert!(signature_difference(&pendulum, &signature(other)).is_some(), "{other}");
+        }
+        let limited = signature_difference(&signature("Pendulum"), &signature("Pendulum(max_steps=10)")).unwrap();
+        assert!(limited.starts_with("step 10's truncated was 0, is 1"), "{limited}");
     }
 
     #[test]
-    fn signatures_agree_within_the_last_bits_only() {
-        let a = [1.0, -250.0, 1e-9];
-        assert!(signatures_agree(&a, &[1.0 + 1e-12, -250.0 * (1.0 + 1e-9), 0.0]));
-        assert!(!signatures_agree(&a, &[1.001, -250.0, 1e-9]));
-        assert!(!signatures_agree(&a, &a[..2]));
+    fn entries_agree_to_one_part_in_ten_thousand_or_to_1e_4_below_1() {
+        let recorded = [250.0, 0.5, 1e-9];
+        assert_eq!(signature_difference(&recorded, &[250.0 * (1.0 + 0.9e-4), 0.5 + 0.9e-4, 0.0]), None);
+        let far = signature_difference(&recorded, &[250.0 * (1.0 + 1.1e-4), 0.5, 1e-9]).unwrap();
+        assert!(far.starts_with("step 1's reward was 250, is 250.02"), "{far}");
+        let small = signature_difference(&recorded, &[250.0, 0.5 + 1.1e-4, 1e-9]).unwrap();
+        assert!(small.starts_with("step 1's terminated"), "{small}");
+        assert_eq!(signature_difference(&recorded, &recorded[..2]).unwrap(), "3 entries recorded, 2 now");
     }
 }

@@ -137,6 +137,7 @@ mod tests {
         assert!((memory[0].points[0].mean - 0.6).abs() < 1e-12);
         let mut older = run("Pendulum/MDP", 2, &[[1000.0, -400.0, f64::NAN]]);
         older.progress.columns.pop();
+        older.progress.rows[0].pop();
         let mixed = [older, runs[0].clone()];
         assert_eq!(resolve_column(&mixed, "ActExtractedMemory").unwrap(), "AverageActExtractedMemory");
         let unknown = resolve_column(&runs, "Nope").unwrap_err().to_string();

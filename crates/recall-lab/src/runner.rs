@@ -6,8 +6,9 @@
 //! here only after the child exited successfully. Running a grid again skips the
 //! finished runs and starts every other one again from scratch, so a grid that was
 //! killed goes on where it stopped. A finished run whose `config.toml` differs from
-//! what the grid now asks for is an error, naming the keys, rather than a silent mix; so
-//! is one whose `task_signature` says it was made on other dynamics of its task.
+//! what the grid now asks for is an error, naming the keys, rather than a silent mix. One
+//! whose `task_signature` this build does not compute is named, with where the two part,
+//! and kept.
 //!
 //! A grid with an `[eval]` table evaluates each run after it trains, before marking it
 //! finished, and evaluates a finished run that has no stored evaluations yet (the table
@@ -47,6 +48,10 @@ pub struct GridState<'a> {
     pub to_run: Vec<&'a RunPlan>,
     /// Finished runs the grid's `[eval]` asks of that have no stored evaluations.
     pub to_evaluate: Vec<&'a RunPlan>,
+    /// Finished runs whose recorded task signature this build does not compute, with
+    /// where the two part. They stay finished: the cause may be a change of the task or
+    /// a CPU that computes it differently, and only the user can tell.
+    pub other_dynamics: Vec<(&'a RunPlan, String)>,
 }
 
 /// How a grid run ended.
@@ -59,9 +64,10 @@ pub struct GridOutcome {
 }
 
 /// Sorts the runs into finished and not, checking that every finished run has the config
-/// the grid asks for.
+/// the grid asks for, and noting those whose task signature differs from this build's.
 pub fn state<'a>(plans: &'a [RunPlan], out_dir: &Path) -> Result<GridState<'a>, LabError> {
-    let mut state = GridState { finished: Vec::new(), to_run: Vec::new(), to_evaluate: Vec::new() };
+    let mut state =
+        GridState { finished: Vec::new(), to_run: Vec::new(), to_evaluate: Vec::new(), other_dynamics: Vec::new() };
     let mut signatures = HashMap::new();
     for plan in plans {
         let dir = out_dir.join(&plan.name);
@@ -81,15 +87,8 @@ pub fn state<'a>(plans: &'a [RunPlan], out_dir: &Path) -> Result<GridState<'a>, 
                 ),
             });
         }
-        if !made_on_todays_dynamics(&dir, &plan.config, &mut signatures)? {
-            return Err(LabError::RunDir {
-                dir,
-                message: format!(
-                    "is a finished run made on other dynamics of {}: its task_signature in config.json differs \
-                     from the task's now (its model, reward or sensor model changed since); delete it to run it again",
-                    plan.config.task
-                ),
-            });
+        if let Some(difference) = dynamics_difference(&dir, &plan.config, &mut signatures)? {
+            state.other_dynamics.push((plan, difference));
         }
         if plan.eval.is_some() && !dir.join(STORED_EVALUATIONS).exists() {
             state.to_evaluate.push(plan);
@@ -99,29 +98,28 @@ pub fn state<'a>(plans: &'a [RunPlan], out_dir: &Path) -> Result<GridState<'a>, 
     Ok(state)
 }
 
-/// Whether the run in `dir` recorded the dynamics signature its task has now. Runs made
-/// before runs recorded one pass. `signatures` keeps each task's, computed once.
-fn made_on_todays_dynamics(
+/// Where the task signature the run in `dir` recorded parts from the one its task has
+/// now, if it does. Runs made before runs recorded one have nothing to compare.
+/// `signatures` keeps each task's, computed once.
+fn dynamics_difference(
     dir: &Path,
     config: &RunConfig,
     signatures: &mut HashMap<String, Vec<f64>>,
-) -> Result<bool, LabError> {
+) -> Result<Option<String>, LabError> {
+    let problem = |message: String| LabError::RunDir { dir: dir.to_path_buf(), message };
     let path = dir.join("config.json");
     let text = std::fs::read_to_string(&path).map_err(|source| LabError::Read { path: path.clone(), source })?;
-    let recorded: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|e| LabError::RunDir { dir: dir.to_path_buf(), message: format!("config.json: {e}") })?;
-    let Some(recorded) = recorded.get("task_signature") else { return Ok(true) };
-    let recorded: Vec<f64> = serde_json::from_value(recorded.clone()).map_err(|e| LabError::RunDir {
-        dir: dir.to_path_buf(),
-        message: format!("config.json: task_signature: {e}"),
-    })?;
+    let recorded: serde_json::Value = serde_json::from_str(&text).map_err(|e| problem(format!("config.json: {e}")))?;
+    let Some(recorded) = recorded.get("task_signature") else { return Ok(None) };
+    let recorded: Vec<f64> =
+        serde_json::from_value(recorded.clone()).map_err(|e| problem(format!("config.json: task_signature: {e}")))?;
     let task = config.task.to_string();
     if !signatures.contains_key(&task) {
         let signature = recall_env::dynamics_signature(&config.task)
-            .map_err(|e| LabError::Argument(format!("the dynamics signature of {task}: {e}")))?;
+            .map_err(|e| problem(format!("cannot compute the dynamics signature of {task}: {e}")))?;
         signatures.insert(task.clone(), signature);
     }
-    Ok(recall_env::signatures_agree(&recorded, &signatures[&task]))
+    Ok(recall_env::signature_difference(&recorded, &signatures[&task]))
 }
 
 /// Evaluates a trained run as the grid's `[eval]` asks and stores the evaluations in its

@@ -7,6 +7,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::curves::STEPS;
+use crate::runner::DONE_MARKER;
 use crate::{LabError, read_file};
 
 pub const PROGRESS_FILE: &str = "progress.txt";
@@ -84,11 +85,18 @@ impl RunRecord {
     }
 
     /// Whether the run's last epoch comes before its total steps: a run still going, or
-    /// one that stopped early. A run that does not say how far it goes is not short.
+    /// one that stopped early. A run marked done by its grid, or that does not say how far
+    /// it goes or how far it got, is not short.
     pub fn is_short(&self) -> bool {
         let Some(total) = self.total_steps else { return false };
-        let last = self.progress.column(STEPS).and_then(|steps| steps.last().copied());
-        last.is_none_or(|last| last < total)
+        if self.dir.join(DONE_MARKER).exists() {
+            return false;
+        }
+        if self.progress.rows.is_empty() {
+            return true;
+        }
+        let last = self.progress.column(STEPS).and_then(|steps| steps.into_iter().rev().find(|s| s.is_finite()));
+        last.is_some_and(|last| last < total)
     }
 }
 
@@ -154,6 +162,30 @@ mod tests {
         assert_eq!(table.column("Nope"), None);
         assert!(ProgressTable::parse("A\tB\n1\n").unwrap_err().contains("row 1 has 1 values for 2 columns"));
         assert!(ProgressTable::parse("A\n-\n").unwrap_err().contains("`-` is not a number"));
+    }
+
+    #[test]
+    fn a_run_is_short_when_its_last_epoch_comes_before_its_total_steps() {
+        let dir = tempfile::tempdir().unwrap();
+        let run = |total_steps: Option<f64>, columns: &[&str], rows: &[&[f64]]| RunRecord {
+            dir: dir.path().to_path_buf(),
+            exp_name: "TD3".into(),
+            task: "Pendulum/MDP".into(),
+            total_steps,
+            progress: ProgressTable {
+                columns: columns.iter().map(|c| c.to_string()).collect(),
+                rows: rows.iter().map(|r| r.to_vec()).collect(),
+            },
+        };
+        let steps = [STEPS, "AverageTestEpRet"];
+        assert!(run(Some(2000.0), &steps, &[&[1000.0, -5.0]]).is_short());
+        assert!(run(Some(2000.0), &steps, &[&[1000.0, -5.0], &[f64::NAN, -4.0]]).is_short(), "a nan is no step");
+        assert!(run(Some(2000.0), &steps, &[]).is_short(), "no epoch yet");
+        assert!(!run(Some(2000.0), &steps, &[&[1000.0, -5.0], &[2000.0, -4.0]]).is_short());
+        assert!(!run(None, &steps, &[&[1000.0, -5.0]]).is_short(), "no total to go by");
+        assert!(!run(Some(2000.0), &["AverageTestEpRet"], &[&[-5.0]]).is_short(), "no steps to go by");
+        std::fs::write(dir.path().join(DONE_MARKER), "").unwrap();
+        assert!(!run(Some(2000.0), &steps, &[&[1000.0, -5.0]]).is_short(), "its grid marked it done");
     }
 
     #[test]

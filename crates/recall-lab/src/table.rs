@@ -37,8 +37,10 @@ impl RunStatistic {
         match self {
             Self::BestEpoch => format!("Maximum average test return (the maximum over epochs of {TEST_RETURN})"),
             Self::LastEpochs(n) => {
+                let epochs = if n == 1 { "epoch".to_string() } else { format!("{n} epochs") };
                 format!(
-                    "Average test return over the last {n} epochs (the mean over each run's last {n} epochs of {TEST_RETURN})"
+                    "Average test return over the last {epochs} (each run's mean of {TEST_RETURN} over its last \
+                     {epochs}, epochs without one skipped)"
                 )
             }
         }
@@ -216,7 +218,9 @@ mod tests {
         assert_eq!((td3.per_run.as_slice(), td3.mean, td3.std), (&[-250.0, -450.0][..], -350.0, 100.0));
         assert_eq!(last.cell("Pendulum/MDP", "LSTM-TD3(5)").unwrap().per_run, [-400.0], "fewer epochs than asked");
         let markdown = last.markdown();
-        assert!(markdown.starts_with("Average test return over the last 2 epochs"), "{markdown}");
+        let caption =
+            "Average test return over the last 2 epochs (each run's mean of AverageTestEpRet over its last 2 epochs";
+        assert!(markdown.starts_with(caption), "{markdown}");
         assert!(markdown.contains("| Pendulum/MDP | -400.0 ± 0.0 | **-350.0 ± 100.0** |"), "{markdown}");
     }
 

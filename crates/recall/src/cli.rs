@@ -136,7 +136,8 @@ pub struct TableArgs {
     #[arg(long)]
     pub markdown: Option<PathBuf>,
     /// Make each run's entry the mean of its last N epochs' test return instead of its
-    /// best epoch's (the paper's statistic, which a lucky epoch lifts).
+    /// best epoch's (the paper's statistic, which a lucky epoch lifts). Epochs without a
+    /// test return are skipped.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
     pub last: Option<u32>,
 }

@@ -146,15 +146,16 @@ fn step_json(obs: &[f32], step: &Step) -> serde_json::Value {
 
 /// A request to `recall env stdio`.
 #[derive(Deserialize)]
-#[serde(rename_all = "snake_case", deny_unknown_fields)]
+#[serde(rename_all = "snake_case")]
 enum StdioRequest {
     Reset(u64),
     Step(Vec<f32>),
 }
 
 /// Answers reset and step requests on standard input until it closes. A request that
-/// cannot be served (malformed, an action of the wrong size, a step after the episode
-/// ended) is answered with an error and changes nothing.
+/// cannot be served (malformed, an action of the wrong size or not finite, a step after
+/// the episode ended) is answered with an error and changes nothing. A simulator that
+/// fails (a non-finite state) is answered with an error too, and ends the episode.
 pub fn stdio(task: &str) -> anyhow::Result<()> {
     let id: TaskId = task.parse()?;
     let mut env = build(&id);

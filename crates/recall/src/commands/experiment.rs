@@ -31,6 +31,15 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         args.jobs,
         out.display()
     );
+    for (plan, difference) in &state.other_dynamics {
+        eprintln!(
+            "warning: {} was made on other dynamics of {} than this build computes ({difference}): the task's \
+             model, reward or sensor model changed since, or this CPU computes them differently. It stays \
+             finished; delete it to run it again.",
+            out.join(&plan.name).display(),
+            plan.config.task
+        );
+    }
     if !state.to_evaluate.is_empty() && !args.dry_run {
         eprintln!("{} finished runs have no stored evaluations yet; evaluating them", state.to_evaluate.len());
         for plan in &state.to_evaluate {
