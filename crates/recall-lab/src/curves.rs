@@ -5,11 +5,8 @@
 
 use std::collections::BTreeMap;
 
-use crate::runs::{RunRecord, task_version_order};
+use crate::runs::{RunRecord, STEPS, task_version_order};
 use crate::{LabError, mean_std};
-
-/// The x axis of every curve.
-pub const STEPS: &str = "TotalEnvInteracts";
 
 /// The runs' mean and spread at one number of environment steps.
 #[derive(Debug, Clone, PartialEq)]

@@ -6,11 +6,12 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::curves::STEPS;
 use crate::runner::DONE_MARKER;
 use crate::{LabError, read_file};
 
 pub const PROGRESS_FILE: &str = "progress.txt";
+/// The progress column of environment steps: the x axis of every curve.
+pub const STEPS: &str = "TotalEnvInteracts";
 pub const CONFIG_JSON: &str = "config.json";
 
 /// The progress table of one run.

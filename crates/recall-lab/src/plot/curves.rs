@@ -10,7 +10,8 @@ use plotters::prelude::*;
 
 use super::{Drawn, Figure, Header, colour, distinct, font, light_lines, save, steps_label, value_label, value_range};
 use crate::LabError;
-use crate::curves::{Curve, STEPS};
+use crate::curves::Curve;
+use crate::runs::STEPS;
 use crate::table::TEST_RETURN;
 
 pub struct LearningCurves<'a> {
