@@ -1,6 +1,6 @@
 //! The `recall` binary as a user runs it: task inspection, a task served over standard
 //! input and output, config errors, and a tiny training run that writes a complete run
-//! directory.
+//! directory whose dynamics signature `recall env signature` prints too.
 
 use std::io::Write;
 use std::path::Path;
@@ -159,5 +159,13 @@ fn a_tiny_training_run_writes_its_run_directory() {
     assert!(["avx512f", "fma", "scalar", std::env::consts::ARCH].contains(&kernel), "{kernel}");
     let signature = config["task_signature"].as_array().unwrap();
     assert_eq!(signature.len(), 300, "five values for each of 60 steps");
+    let task = config["task"].as_str().unwrap();
+    let printed = stdout_lines(&recall(&["env", "signature", task], dir.path()));
+    assert_eq!(printed.len(), 1);
+    assert_eq!(printed[0]["task"], task);
+    assert_eq!(
+        &printed[0]["task_signature"], &config["task_signature"],
+        "`recall env signature` prints what a run records"
+    );
     assert!(run.join("config.toml").exists() && run.join("checkpoints/latest.safetensors").exists());
 }

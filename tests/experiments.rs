@@ -261,6 +261,14 @@ fn the_table_of_hand_made_runs_has_the_hand_computed_numbers() {
     let (_, stderr) = succeeded(&recall(&["table", "runs"], dir));
     assert!(stderr.contains("note: 1 runs end before their train.total_steps"), "{stderr}");
     assert!(stderr.contains("lstm-flk-0") && !stderr.contains("lstm-flk-1"), "{stderr}");
+    // --finished leaves it out: LSTM-TD3(5) on FLK is then lstm-flk-1's -250 alone.
+    let (stdout, stderr) = succeeded(&recall(&["table", "runs", "--finished"], dir));
+    assert!(stderr.contains("left out 1 runs that end before their train.total_steps: runs/b/lstm-flk-0"), "{stderr}");
+    assert!(stdout.contains("| Pendulum/POMDP-FLK(0.2) | **-250.0 ± 0.0** | -400.0 ± 0.0 |\n"), "{stdout}");
+    std::fs::write(runs.join("b/lstm-flk-0/done"), "finished in 1.0 s\n").unwrap();
+    let (stdout, stderr) = succeeded(&recall(&["table", "runs", "--finished"], dir));
+    assert!(!stderr.contains("left out"), "a run its grid marked done is finished: {stderr}");
+    assert!(stdout.contains("| Pendulum/POMDP-FLK(0.2) | **-200.0 ± 50.0** |"), "{stdout}");
 
     // The last two epochs instead of the best. TD3 on MDP: (-120 - 200) / 2 and (-80 - 90) / 2,
     // mean -122.5, std 37.5. LSTM-TD3(5): -90 (its nan epoch is skipped), -85 and -50, mean
@@ -272,15 +280,15 @@ fn the_table_of_hand_made_runs_has_the_hand_computed_numbers() {
     succeeded(&recall(&["table", "runs", "--csv", "table.csv"], dir));
     let csv = std::fs::read_to_string(dir.join("table.csv")).unwrap();
     let lines: Vec<&str> = csv.lines().collect();
-    assert_eq!(lines[0], "task,algorithm,runs,mean,std,best");
+    assert_eq!(lines[0], "task,algorithm,runs,mean,std,best,statistic");
     assert!(lines[1].starts_with("Pendulum/MDP,LSTM-TD3(5),3,-70,16.329931618554"), "{csv}");
-    assert!(lines[1].ends_with(",true"), "{csv}");
+    assert!(lines[1].ends_with(",true,best_epoch"), "{csv}");
     assert_eq!(
         lines[2..],
         [
-            "Pendulum/MDP,TD3,2,-100,20,false",
-            "Pendulum/POMDP-FLK(0.2),LSTM-TD3(5),2,-200,50,true",
-            "Pendulum/POMDP-FLK(0.2),TD3,1,-400,0,false"
+            "Pendulum/MDP,TD3,2,-100,20,false,best_epoch",
+            "Pendulum/POMDP-FLK(0.2),LSTM-TD3(5),2,-200,50,true,best_epoch",
+            "Pendulum/POMDP-FLK(0.2),TD3,1,-400,0,false,best_epoch"
         ]
     );
 
@@ -293,7 +301,7 @@ fn the_table_of_hand_made_runs_has_the_hand_computed_numbers() {
 }
 
 #[test]
-fn a_plot_of_a_newer_column_leaves_out_and_names_the_runs_logged_without_it() {
+fn a_plot_leaves_out_and_names_the_runs_logged_without_its_column_or_still_going() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
     hand_made_run(&dir.join("runs/older"), "TD3", "Pendulum/MDP", 0, &["-300", "-200"]);
@@ -307,4 +315,9 @@ fn a_plot_of_a_newer_column_leaves_out_and_names_the_runs_logged_without_it() {
     assert!(stdout.contains("saturation.svg"), "{stdout}");
     let svg = std::fs::read_to_string(dir.join("saturation.svg")).unwrap();
     assert!(svg.contains("ActSaturation"), "the axis names the column");
+    let still_going =
+        serde_json::json!({ "exp_name": "TD3", "task": "Pendulum/MDP", "train": { "total_steps": 5000 } });
+    std::fs::write(dir.join("runs/newer/config.json"), still_going.to_string()).unwrap();
+    let (_, stderr) = succeeded(&recall(&["plot", "runs", "--out", "finished", "--finished"], dir));
+    assert!(stderr.contains("left out 1 runs that end before their train.total_steps: runs/newer"), "{stderr}");
 }

@@ -14,6 +14,7 @@
 //! finished, and evaluates a finished run that has no stored evaluations yet (the table
 //! was added later).
 
+use std::collections::hash_map::Entry;
 use std::collections::{BTreeSet, HashMap, VecDeque};
 use std::fs::File;
 use std::path::{Path, PathBuf};
@@ -113,13 +114,15 @@ fn dynamics_difference(
     let Some(recorded) = recorded.get("task_signature") else { return Ok(None) };
     let recorded: Vec<f64> =
         serde_json::from_value(recorded.clone()).map_err(|e| problem(format!("config.json: task_signature: {e}")))?;
-    let task = config.task.to_string();
-    if !signatures.contains_key(&task) {
-        let signature = recall_env::dynamics_signature(&config.task)
-            .map_err(|e| problem(format!("cannot compute the dynamics signature of {task}: {e}")))?;
-        signatures.insert(task.clone(), signature);
-    }
-    Ok(recall_env::signature_difference(&recorded, &signatures[&task]))
+    let current = match signatures.entry(config.task.to_string()) {
+        Entry::Occupied(known) => known.into_mut(),
+        Entry::Vacant(slot) => {
+            let signature = recall_env::dynamics_signature(&config.task)
+                .map_err(|e| problem(format!("cannot compute the dynamics signature of {}: {e}", slot.key())))?;
+            slot.insert(signature)
+        }
+    };
+    Ok(recall_env::signature_difference(&recorded, current))
 }
 
 /// Evaluates a trained run as the grid's `[eval]` asks and stores the evaluations in its

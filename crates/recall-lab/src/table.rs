@@ -33,6 +33,14 @@ impl RunStatistic {
         }
     }
 
+    /// The statistic's name in the CSV: `best_epoch` or `last_N_epochs`.
+    fn csv_name(self) -> String {
+        match self {
+            Self::BestEpoch => "best_epoch".to_string(),
+            Self::LastEpochs(n) => format!("last_{n}_epochs"),
+        }
+    }
+
     fn caption(self) -> String {
         match self {
             Self::BestEpoch => format!("Maximum average test return (the maximum over epochs of {TEST_RETURN})"),
@@ -137,16 +145,18 @@ impl ResultTable {
         out
     }
 
-    /// One line per algorithm and task version, full precision: `task,algorithm,runs,mean,std,best`.
+    /// One line per algorithm and task version, full precision:
+    /// `task,algorithm,runs,mean,std,best,statistic`, the last naming what each run entered.
     pub fn csv(&self) -> String {
-        let mut out = String::from("task,algorithm,runs,mean,std,best\n");
+        let statistic = self.statistic.csv_name();
+        let mut out = String::from("task,algorithm,runs,mean,std,best,statistic\n");
         for task in &self.tasks {
             let best = self.best(task);
             for algorithm in &self.algorithms {
                 if let Some(c) = self.cell(task, algorithm) {
                     let fields = [csv_field(task), csv_field(algorithm)];
                     out += &format!(
-                        "{},{},{},{},{},{}\n",
+                        "{},{},{},{},{},{},{statistic}\n",
                         fields[0],
                         fields[1],
                         c.per_run.len(),
@@ -206,10 +216,10 @@ mod tests {
         assert!(markdown.contains("| Pendulum/POMDP-FLK(0.2) | – | **-700.0 ± 0.0** |"), "{markdown}");
         assert_eq!(
             table.csv(),
-            "task,algorithm,runs,mean,std,best\n\
-             Pendulum/MDP,LSTM-TD3(5),1,-400,0,false\n\
-             Pendulum/MDP,TD3,2,-150,50,true\n\
-             Pendulum/POMDP-FLK(0.2),TD3,1,-700,0,true\n"
+            "task,algorithm,runs,mean,std,best,statistic\n\
+             Pendulum/MDP,LSTM-TD3(5),1,-400,0,false,best_epoch\n\
+             Pendulum/MDP,TD3,2,-150,50,true,best_epoch\n\
+             Pendulum/POMDP-FLK(0.2),TD3,1,-700,0,true,best_epoch\n"
         );
 
         // The last two epochs with a return: (-200 - 300) / 2 and (-800 - 100) / 2.
@@ -222,6 +232,7 @@ mod tests {
             "Average test return over the last 2 epochs (each run's mean of AverageTestEpRet over its last 2 epochs";
         assert!(markdown.starts_with(caption), "{markdown}");
         assert!(markdown.contains("| Pendulum/MDP | -400.0 ± 0.0 | **-350.0 ± 100.0** |"), "{markdown}");
+        assert!(last.csv().contains("Pendulum/MDP,TD3,2,-350,100,true,last_2_epochs\n"), "{}", last.csv());
     }
 
     #[test]

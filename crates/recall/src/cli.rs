@@ -124,11 +124,22 @@ pub struct ExperimentArgs {
     pub dry_run: bool,
 }
 
+/// The runs a table or a plot is made of.
 #[derive(Debug, clap::Args)]
-pub struct TableArgs {
+pub struct RunSelection {
     /// Run directories, or directories above them.
     #[arg(required = true)]
     pub dirs: Vec<PathBuf>,
+    /// Leave out the runs that end before their train.total_steps and have no `done`
+    /// marker (a grid still going), instead of counting them with the epochs they have.
+    #[arg(long)]
+    pub finished: bool,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct TableArgs {
+    #[command(flatten)]
+    pub runs: RunSelection,
     /// Write the table as CSV (one line per algorithm and task version) to this file.
     #[arg(long)]
     pub csv: Option<PathBuf>,
@@ -144,9 +155,8 @@ pub struct TableArgs {
 
 #[derive(Debug, clap::Args)]
 pub struct PlotArgs {
-    /// Run directories, or directories above them.
-    #[arg(required = true)]
-    pub dirs: Vec<PathBuf>,
+    #[command(flatten)]
+    pub runs: RunSelection,
     /// Writes <OUT>.png and <OUT>.svg.
     #[arg(long)]
     pub out: PathBuf,
@@ -304,6 +314,13 @@ pub enum EnvCommand {
         /// A task name with an optional sensor model, e.g. `InvertedPendulum/POMDP-FLK(0.2)`.
         task: String,
     },
+    /// The task's dynamics signature, as a run records it in `config.json`: one JSON line,
+    /// `{"task": NAME, "task_signature": [...]}`, to check a kept run against this build or
+    /// to add the signature to a run made before runs recorded it.
+    Signature {
+        /// A task name with an optional sensor model, e.g. `Hopper/POMDP-RSM(0.1)`.
+        task: String,
+    },
 }
 
 impl Cli {
@@ -346,5 +363,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             commands::env::rollout(&task, seed, actions.as_deref(), max_steps)
         }
         Command::Env(EnvCommand::Stdio { task }) => commands::env::stdio(&task),
+        Command::Env(EnvCommand::Signature { task }) => commands::env::signature(&task),
     }
 }

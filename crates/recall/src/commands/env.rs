@@ -1,6 +1,6 @@
-//! `recall env list`, `recall env rollout` and `recall env stdio`: look at tasks, check
-//! one against another simulator step by step, and lend one to a program in another
-//! language.
+//! `recall env list`, `recall env rollout`, `recall env stdio` and `recall env signature`:
+//! look at tasks, check one against another simulator step by step, lend one to a program
+//! in another language, and print the dynamics signature a run records.
 
 use std::io::{BufRead, Write};
 use std::path::Path;
@@ -8,7 +8,7 @@ use std::path::Path;
 use anyhow::{Context, bail};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use recall_env::{Step, TaskId, TaskSpec, build, known_tasks};
+use recall_env::{Step, TaskId, TaskSpec, build, dynamics_signature, known_tasks};
 use serde::Deserialize;
 use serde_json::json;
 
@@ -185,5 +185,13 @@ pub fn stdio(task: &str) -> anyhow::Result<()> {
         writeln!(out, "{reply}")?;
         out.flush()?;
     }
+    Ok(())
+}
+
+/// Prints the task's dynamics signature under the key a run's `config.json` holds it.
+pub fn signature(task: &str) -> anyhow::Result<()> {
+    let id: TaskId = task.parse()?;
+    let signature = dynamics_signature(&id).with_context(|| format!("the signature rollout of {id}"))?;
+    println!("{}", json!({ "task": id.to_string(), "task_signature": signature }));
     Ok(())
 }

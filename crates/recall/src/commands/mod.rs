@@ -1,4 +1,4 @@
-//! One file per subcommand.
+//! One file per subcommand, and `run_selection`, the runs `table` and `plot` read.
 
 pub mod bench;
 pub mod bench_net;
@@ -7,6 +7,7 @@ pub mod eval;
 pub mod experiment;
 pub mod plot;
 pub mod roles;
+pub mod run_selection;
 pub mod shutdown;
 pub mod table;
 pub mod train;

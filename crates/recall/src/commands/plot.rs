@@ -1,17 +1,16 @@
-//! `recall plot DIRS... --out PREFIX [--column NAME] [--seeds]`: learning curves of run
-//! directories, one panel per task version and one line per algorithm (mean ± std over
-//! seeds, and each seed's own with `--seeds`), as `PREFIX.png` and `PREFIX.svg`. Runs
-//! logged before the column existed are left out, and named. The figure is drawn by
-//! `recall_lab::plot`.
+//! `recall plot DIRS... --out PREFIX [--finished] [--column NAME] [--seeds]`: learning
+//! curves of run directories, one panel per task version and one line per algorithm
+//! (mean ± std over seeds, and each seed's own with `--seeds`), as `PREFIX.png` and
+//! `PREFIX.svg`. Runs logged before the column existed are left out, and named. The
+//! figure is drawn by `recall_lab::plot`.
 
 use recall_lab::curves::{learning_curves, resolve_column};
 use recall_lab::plot::LearningCurves;
-use recall_lab::runs::read_runs;
 
 use crate::cli::PlotArgs;
 
 pub fn run(args: PlotArgs) -> anyhow::Result<()> {
-    let runs = read_runs(&args.dirs)?;
+    let runs = args.runs.read()?;
     let column = resolve_column(&runs, &args.column)?;
     let (runs, without_column): (Vec<_>, Vec<_>) =
         runs.into_iter().partition(|run| run.progress.columns.contains(&column));

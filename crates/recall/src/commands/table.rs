@@ -1,31 +1,20 @@
-//! `recall table DIRS... [--csv PATH] [--markdown PATH] [--last N]`: the paper's table of
-//! maximum average test returns (mean ± std over seeds, best per task version in bold)
-//! from run directories, or of each run's last N epochs' mean. Prints Markdown unless
-//! told to write files. The maths is in `recall_lab::table`.
+//! `recall table DIRS... [--finished] [--csv PATH] [--markdown PATH] [--last N]`: the
+//! paper's table of maximum average test returns (mean ± std over seeds, best per task
+//! version in bold) from run directories, or of each run's last N epochs' mean. Prints
+//! Markdown unless told to write files. The maths is in `recall_lab::table`.
 
 use std::io::Write;
 
-use recall_lab::runs::read_runs;
 use recall_lab::table::{ResultTable, RunStatistic};
 
 use crate::cli::TableArgs;
 
 pub fn run(args: TableArgs) -> anyhow::Result<()> {
-    let runs = read_runs(&args.dirs)?;
+    let runs = args.runs.read()?;
     let statistic = args.last.map_or(RunStatistic::BestEpoch, |n| RunStatistic::LastEpochs(n as usize));
     let table = ResultTable::from_runs(&runs, statistic)?;
     for dir in &table.without_test_return {
         eprintln!("left out {}: no epoch has a test return yet", dir.display());
-    }
-    let short: Vec<String> =
-        runs.iter().filter(|run| run.is_short()).map(|run| run.dir.display().to_string()).collect();
-    if !short.is_empty() {
-        eprintln!(
-            "note: {} runs end before their train.total_steps (still going, or stopped early), and count with the \
-             epochs they have: {}",
-            short.len(),
-            short.join(", ")
-        );
     }
     if table.tasks.is_empty() {
         anyhow::bail!("none of the {} runs has a test return yet", runs.len());
