@@ -8,23 +8,24 @@ use crate::cli::RunSelection;
 
 impl RunSelection {
     pub fn read(&self) -> anyhow::Result<Vec<RunRecord>> {
-        let mut runs = read_runs(&self.dirs)?;
+        let runs = read_runs(&self.dirs)?;
+        // Asked once a run: it looks for the run's done marker.
+        let is_short: Vec<bool> = runs.iter().map(RunRecord::is_short).collect();
         let short: Vec<String> =
-            runs.iter().filter(|run| run.is_short()).map(|run| run.dir.display().to_string()).collect();
+            runs.iter().zip(&is_short).filter(|(_, s)| **s).map(|(run, _)| run.dir.display().to_string()).collect();
         if short.is_empty() {
             return Ok(runs);
         }
-        if self.finished {
-            runs.retain(|run| !run.is_short());
-            eprintln!("left out {} runs that end before their train.total_steps: {}", short.len(), short.join(", "));
-        } else {
+        if !self.finished {
             eprintln!(
                 "note: {} runs end before their train.total_steps (still going, or stopped early), and count with \
                  the epochs they have (--finished leaves them out): {}",
                 short.len(),
                 short.join(", ")
             );
+            return Ok(runs);
         }
-        Ok(runs)
+        eprintln!("left out {} runs that end before their train.total_steps: {}", short.len(), short.join(", "));
+        Ok(runs.into_iter().zip(is_short).filter(|(_, s)| !s).map(|(run, _)| run).collect())
     }
 }
