@@ -267,10 +267,9 @@ fn separate_processes_train_and_survive_a_killed_actor_and_garbage() {
     session.close().wait().unwrap();
 
     // The env server dies: its actors time out, cut their episodes short (truncated, not
-    // terminal) and claim elsewhere; a second server has one instance for one of them. An
-    // actor whose instance dies on the first step of an episode has stored nothing to cut
-    // (about one chance in 200 per actor, Pendulum's episode length; it failed this test
-    // once when it asked for two cuts), so one cut is the least the replay counts.
+    // terminal) and claim elsewhere; a second server has one instance for one of them.
+    // Only one cut is certain: an actor whose instance dies on an episode's first step has
+    // stored nothing to cut (about one chance in 200 per actor, Pendulum's episode length).
     let mut env1 = Process::recall(dir, "env1", &role("env serve", &["--id", "env1", "--instances", "1"]));
     everyone.push(env1.logs());
     let cut_before = field(newest(&metrics(&watch), "replay", "replay0"), "cut_short");
