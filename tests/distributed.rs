@@ -236,11 +236,18 @@ fn separate_processes_train_and_survive_a_killed_actor_and_garbage() {
         field(newest(&all, "actor", "actor2"), "steps") > 0
             && newest(&all, "env", "env0").is_some_and(|m| m["claimed"] == 2)
     });
+    // A kill between two episodes (after one's last step, before the next one's first:
+    // about one chance in 100 here) leaves nothing to cut, and the replay server says so.
     wait_for(
         "the replay server stores the killed actor's episode as truncated",
         Duration::from_secs(30),
         &everyone,
-        || field(newest(&metrics(&watch), "replay", "replay0"), "cut_short") >= 1,
+        || {
+            field(newest(&metrics(&watch), "replay", "replay0"), "cut_short") >= 1
+                || std::fs::read_to_string(&replay.stderr).is_ok_and(|log| {
+                    log.lines().any(|l| l.contains("actor gone between episodes") && l.contains("\"actor1\""))
+                })
+        },
     );
 
     // Garbage and a message from a future protocol version on two topics.

@@ -8,7 +8,9 @@
 //! survives its restart from a checkpoint, and batches lost with a killed learner are owed
 //! again. What was handed out is only reported (`sampled`).
 //!
-//! An actor whose liveliness token disappears has its open episode marked truncated.
+//! An actor whose liveliness token disappears has its open episode marked truncated once
+//! its chunks stop coming: zenoh may deliver the token's removal (a declaration) ahead of
+//! transitions still queued at bulk priority, so the last of them can arrive after it.
 
 use std::collections::HashMap;
 use std::sync::mpsc::channel;
@@ -33,7 +35,11 @@ enum Event {
     /// A sample request is waiting in the query queue.
     Sample,
     ActorGone(String),
+    ActorBack(String),
 }
+
+/// How long a gone actor must stay quiet before its open episodes are cut.
+const GONE_ACTOR_QUIET: Duration = Duration::from_secs(2);
 
 pub fn run(context: &RunContext, id: &str) -> anyhow::Result<()> {
     let keys = &context.keys;
@@ -63,9 +69,11 @@ pub fn run(context: &RunContext, id: &str) -> anyhow::Result<()> {
         .liveliness()
         .declare_subscriber(keys.all_alive(Role::Actor.as_str()))
         .callback(move |sample| {
-            if sample.kind() == SampleKind::Delete {
-                let _ = events.send(Event::ActorGone(Keys::last_chunk(sample.key_expr().as_str()).to_string()));
-            }
+            let actor = Keys::last_chunk(sample.key_expr().as_str()).to_string();
+            let _ = events.send(match sample.kind() {
+                SampleKind::Delete => Event::ActorGone(actor),
+                SampleKind::Put => Event::ActorBack(actor),
+            });
         })
         .wait()
         .map_err(zenoh_error)?;
@@ -78,11 +86,14 @@ pub fn run(context: &RunContext, id: &str) -> anyhow::Result<()> {
         for query in waiting.try_iter() {
             server.answer(&query);
         }
+        let now = Instant::now();
         match event {
-            Ok(Event::Insert(bytes)) => server.insert(&bytes),
-            Ok(Event::ActorGone(actor)) => server.actor_gone(&actor),
+            Ok(Event::Insert(bytes)) => server.insert(&bytes, now),
+            Ok(Event::ActorGone(actor)) => server.actor_gone(&actor, now),
+            Ok(Event::ActorBack(actor)) => server.actor_back(&actor),
             Ok(Event::Sample) | Err(_) => {}
         }
+        server.cut_quiet_gone_actors(now);
         server.report();
     }
     Ok(())
@@ -98,6 +109,8 @@ pub struct ReplayServer {
     batch: Option<Batch>,
     /// Store keys of the episodes still open, by (actor, the actor's episode counter).
     open: HashMap<(String, u64), u64>,
+    /// Actors whose liveliness token vanished, by id.
+    gone: HashMap<String, GoneActor>,
     next_key: u64,
     /// Batches handed out, for the metrics only (some may have been lost with a learner).
     sampled: u64,
@@ -107,6 +120,14 @@ pub struct ReplayServer {
     epoch: Epoch,
     last_report: Instant,
     reported: (u64, u64),
+}
+
+/// An actor whose liveliness token vanished, while its last chunks may still come.
+struct GoneActor {
+    /// When its last chunk (or the news that it is gone) came.
+    last_word: Instant,
+    /// Chunks that came after the news.
+    late_chunks: u64,
 }
 
 /// The epoch in progress, as the replay server sees it.
@@ -134,6 +155,7 @@ impl ReplayServer {
             rng: Seeds::new(config.seed).rng(Stream::Sampling),
             batch: None,
             open: HashMap::new(),
+            gone: HashMap::new(),
             next_key: 0,
             sampled: 0,
             cut_short: 0,
@@ -145,8 +167,12 @@ impl ReplayServer {
         })
     }
 
-    fn insert(&mut self, bytes: &[u8]) {
+    fn insert(&mut self, bytes: &[u8], now: Instant) {
         let Some(chunk) = self.rejections.decode::<TransitionChunk>(bytes, "replay/insert") else { return };
+        if let Some(gone) = self.gone.get_mut(&chunk.actor) {
+            gone.last_word = now;
+            gone.late_chunks += 1;
+        }
         let episode = (chunk.actor.clone(), chunk.episode);
         let key = *self.open.entry(episode.clone()).or_insert_with(|| {
             self.next_key += 1;
@@ -214,14 +240,46 @@ impl ReplayServer {
         }
     }
 
-    fn actor_gone(&mut self, actor: &str) {
-        let gone: Vec<(String, u64)> = self.open.keys().filter(|(a, _)| a == actor).cloned().collect();
-        for episode in gone {
+    fn actor_gone(&mut self, actor: &str, now: Instant) {
+        self.gone.insert(actor.to_string(), GoneActor { last_word: now, late_chunks: 0 });
+    }
+
+    /// An actor restarted under the same id counts its episodes afresh, so what its last
+    /// life left open is cut at once.
+    fn actor_back(&mut self, actor: &str) {
+        if let Some(gone) = self.gone.remove(actor) {
+            self.cut_open_episodes(actor, gone.late_chunks);
+        }
+    }
+
+    fn cut_quiet_gone_actors(&mut self, now: Instant) {
+        let quiet: Vec<String> = self
+            .gone
+            .iter()
+            .filter(|(_, gone)| now.duration_since(gone.last_word) >= GONE_ACTOR_QUIET)
+            .map(|(actor, _)| actor.clone())
+            .collect();
+        for actor in quiet {
+            let gone = self.gone.remove(&actor).expect("listed above");
+            self.cut_open_episodes(&actor, gone.late_chunks);
+        }
+    }
+
+    /// Marks the last stored step of what `actor` left open truncated. An actor that went
+    /// between two episodes (after one's last step, before the next one's first) left none.
+    fn cut_open_episodes(&mut self, actor: &str, late_chunks: u64) {
+        let open: Vec<(String, u64)> = self.open.keys().filter(|(a, _)| a == actor).cloned().collect();
+        let mut cut = false;
+        for episode in open {
             let key = self.open.remove(&episode).expect("listed above");
             if self.store.truncate_episode(key) {
                 self.cut_short += 1;
-                info!(actor, episode = episode.1, "actor gone: its open episode is stored as truncated");
+                cut = true;
+                info!(actor, episode = episode.1, late_chunks, "actor gone: its open episode is stored as truncated");
             }
+        }
+        if !cut {
+            info!(actor, late_chunks, "actor gone between episodes: nothing to truncate");
         }
     }
 
@@ -303,6 +361,7 @@ pub fn batch_message(batch: &Batch, inserted: u64) -> BatchMsg {
 #[cfg(test)]
 mod tests {
     use recall_config::RunConfig;
+    use recall_replay::EpisodeEnd;
 
     use super::*;
     use crate::connection::{Connection, Mode};
@@ -331,16 +390,21 @@ mod tests {
         ReplayServer::new(&context, "replay0").unwrap()
     }
 
-    /// Stores `n` more Pendulum transitions of one episode.
-    fn insert(server: &mut ReplayServer, episode: u64, n: usize) {
-        let mut chunk = TransitionChunk::empty("actor0", episode, 0, 3, 1);
+    /// `n` Pendulum transitions of `actor`'s episode `episode`, none of them its last.
+    fn steps(actor: &str, episode: u64, n: usize) -> Vec<u8> {
+        let mut chunk = TransitionChunk::empty(actor, episode, 0, 3, 1);
         chunk.obs = vec![0.5; 3 * n];
         chunk.act = vec![0.25; n];
         chunk.reward = vec![-1.0; n];
         chunk.next_obs = vec![0.5; 3 * n];
         chunk.terminated = vec![false; n];
         chunk.truncated = vec![false; n];
-        server.insert(&encode(&chunk));
+        encode(&chunk)
+    }
+
+    /// Stores `n` more Pendulum transitions of one episode.
+    fn insert(server: &mut ReplayServer, episode: u64, n: usize) {
+        server.insert(&steps("actor0", episode, n), Instant::now());
     }
 
     /// Asks for batches as a learner that has received `drawn` does, until the answer is
@@ -393,5 +457,53 @@ mod tests {
         assert!(matches!(reply, SampleReply::NotYet { .. }), "{reply:?}");
         insert(&mut server, 0, 400);
         assert_eq!(draw(&mut server, drawn).0, 90, "no tolerance once the budget is stored: the run is over");
+    }
+
+    #[test]
+    fn a_gone_actors_late_transitions_join_its_episode_before_it_is_cut() {
+        let mut server = server("async");
+        let start = Instant::now();
+        server.insert(&steps("actor1", 7, 3), start);
+        server.actor_gone("actor1", start);
+        let late = start + Duration::from_millis(500);
+        server.insert(&steps("actor1", 7, 2), late);
+        server.cut_quiet_gone_actors(late + GONE_ACTOR_QUIET - Duration::from_millis(1));
+        assert_eq!((server.cut_short, server.store.episode_end(4)), (0, None), "still within the quiet period");
+        server.cut_quiet_gone_actors(late + GONE_ACTOR_QUIET);
+        assert_eq!(server.cut_short, 1);
+        assert_eq!(server.store.episode_end(2), None, "the late steps continue the episode");
+        assert_eq!(server.store.episode_end(4), Some(EpisodeEnd::Truncated));
+    }
+
+    #[test]
+    fn an_actor_gone_between_episodes_has_nothing_cut() {
+        let mut server = server("async");
+        let start = Instant::now();
+        let mut last = TransitionChunk::empty("actor1", 7, 0, 3, 1);
+        last.obs = vec![0.5; 3];
+        last.act = vec![0.25];
+        last.reward = vec![-1.0];
+        last.next_obs = vec![0.5; 3];
+        last.terminated = vec![false];
+        last.truncated = vec![true];
+        server.insert(&steps("actor1", 7, 2), start);
+        server.insert(&encode(&last), start);
+        server.actor_gone("actor1", start);
+        server.cut_quiet_gone_actors(start + GONE_ACTOR_QUIET);
+        assert_eq!(server.cut_short, 0, "the time limit already closed the episode");
+        assert!(server.gone.is_empty() && server.open.is_empty());
+    }
+
+    #[test]
+    fn an_actor_back_under_its_old_id_has_its_last_lifes_episode_cut_at_once() {
+        let mut server = server("async");
+        let start = Instant::now();
+        server.insert(&steps("actor1", 7, 3), start);
+        server.actor_gone("actor1", start);
+        server.actor_back("actor1");
+        assert_eq!((server.cut_short, server.store.episode_end(2)), (1, Some(EpisodeEnd::Truncated)));
+        server.insert(&steps("actor1", 0, 2), start);
+        server.cut_quiet_gone_actors(start + 2 * GONE_ACTOR_QUIET);
+        assert_eq!((server.cut_short, server.store.episode_end(4)), (1, None), "the new life's episode stays open");
     }
 }
