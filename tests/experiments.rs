@@ -291,6 +291,17 @@ fn the_table_of_hand_made_runs_has_the_hand_computed_numbers() {
             "Pendulum/POMDP-FLK(0.2),TD3,1,-400,0,false,best_epoch"
         ]
     );
+    let (stdout, _) = succeeded(&recall(&["table", "runs", "--last", "2", "--per-run", "per-run.csv"], dir));
+    assert!(stdout.is_empty(), "a written file replaces the printed table: {stdout}");
+    let per_run = std::fs::read_to_string(dir.join("per-run.csv")).unwrap();
+    let lines: Vec<&str> = per_run.lines().collect();
+    assert_eq!(lines[0], "task,algorithm,run,value,statistic");
+    let td3_mdp: Vec<&str> = lines.iter().copied().filter(|l| l.starts_with("Pendulum/MDP,TD3,")).collect();
+    assert_eq!(td3_mdp.len(), 2, "{per_run}");
+    assert!(
+        td3_mdp.iter().all(|l| l.ends_with(",-160,last_2_epochs") || l.ends_with(",-85,last_2_epochs")),
+        "{per_run}"
+    );
 
     std::fs::create_dir_all(dir.join("empty")).unwrap();
     let error = failed(&recall(&["table", "empty"], dir));

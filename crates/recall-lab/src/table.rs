@@ -64,6 +64,15 @@ pub struct Cell {
     pub std: f64,
 }
 
+/// What one run entered in its cell.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunEntry {
+    pub dir: PathBuf,
+    pub task: String,
+    pub algorithm: String,
+    pub value: f64,
+}
+
 /// The table: task versions as rows, algorithms as columns.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ResultTable {
@@ -72,6 +81,8 @@ pub struct ResultTable {
     /// Algorithms in alphabetical order.
     pub algorithms: Vec<String>,
     cells: BTreeMap<(String, String), Cell>,
+    /// Every run's entry, in the table's order, then by run directory.
+    pub entries: Vec<RunEntry>,
     /// Runs left out because no epoch has a test return yet.
     pub without_test_return: Vec<PathBuf>,
     statistic: RunStatistic,
@@ -80,6 +91,7 @@ pub struct ResultTable {
 impl ResultTable {
     pub fn from_runs(runs: &[RunRecord], statistic: RunStatistic) -> Result<Self, LabError> {
         let mut per_run: BTreeMap<(String, String), Vec<f64>> = BTreeMap::new();
+        let mut entries = Vec::new();
         let mut without_test_return = Vec::new();
         for run in runs {
             let returns = run.progress.column(TEST_RETURN).ok_or_else(|| LabError::RunDir {
@@ -88,13 +100,28 @@ impl ResultTable {
             })?;
             let returns: Vec<f64> = returns.into_iter().filter(|v| v.is_finite()).collect();
             match statistic.of(&returns) {
-                Some(value) => per_run.entry((run.task.clone(), run.exp_name.clone())).or_default().push(value),
+                Some(value) => {
+                    per_run.entry((run.task.clone(), run.exp_name.clone())).or_default().push(value);
+                    entries.push(RunEntry {
+                        dir: run.dir.clone(),
+                        task: run.task.clone(),
+                        algorithm: run.exp_name.clone(),
+                        value,
+                    });
+                }
                 None => without_test_return.push(run.dir.clone()),
             }
         }
         let mut tasks: Vec<String> =
             per_run.keys().map(|(t, _)| t.clone()).collect::<BTreeSet<_>>().into_iter().collect();
         tasks.sort_by_key(|t| task_version_order(t));
+        entries.sort_by(|a, b| {
+            (task_version_order(&a.task), &a.algorithm, &a.dir).cmp(&(
+                task_version_order(&b.task),
+                &b.algorithm,
+                &b.dir,
+            ))
+        });
         let algorithms = per_run.keys().map(|(_, a)| a.clone()).collect::<BTreeSet<_>>().into_iter().collect();
         let cells = per_run
             .into_iter()
@@ -103,7 +130,7 @@ impl ResultTable {
                 (key, Cell { per_run, mean, std })
             })
             .collect();
-        Ok(Self { tasks, algorithms, cells, without_test_return, statistic })
+        Ok(Self { tasks, algorithms, cells, entries, without_test_return, statistic })
     }
 
     pub fn cell(&self, task: &str, algorithm: &str) -> Option<&Cell> {
@@ -169,6 +196,18 @@ impl ResultTable {
         }
         out
     }
+
+    /// One line per run, full precision: `task,algorithm,run,value,statistic`, `run` being
+    /// the run directory and `value` what the run entered in its cell.
+    pub fn per_run_csv(&self) -> String {
+        let statistic = self.statistic.csv_name();
+        let mut out = String::from("task,algorithm,run,value,statistic\n");
+        for entry in &self.entries {
+            let fields = [&entry.task, &entry.algorithm, &entry.dir.display().to_string()].map(|f| csv_field(f));
+            out += &format!("{},{},{},{},{statistic}\n", fields[0], fields[1], fields[2], entry.value);
+        }
+        out
+    }
 }
 
 /// A CSV field, quoted when it holds a comma, a quote or a line break.
@@ -220,6 +259,14 @@ mod tests {
              Pendulum/MDP,LSTM-TD3(5),1,-400,0,false,best_epoch\n\
              Pendulum/MDP,TD3,2,-150,50,true,best_epoch\n\
              Pendulum/POMDP-FLK(0.2),TD3,1,-700,0,true,best_epoch\n"
+        );
+        assert_eq!(
+            table.per_run_csv(),
+            "task,algorithm,run,value,statistic\n\
+             Pendulum/MDP,LSTM-TD3(5),LSTM-TD3(5)-Pendulum/MDP-0,-400,best_epoch\n\
+             Pendulum/MDP,TD3,TD3-Pendulum/MDP-0,-200,best_epoch\n\
+             Pendulum/MDP,TD3,TD3-Pendulum/MDP-1,-100,best_epoch\n\
+             Pendulum/POMDP-FLK(0.2),TD3,TD3-Pendulum/POMDP-FLK(0.2)-0,-700,best_epoch\n"
         );
 
         // The last two epochs with a return: (-200 - 300) / 2 and (-800 - 100) / 2.

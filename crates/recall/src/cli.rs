@@ -146,6 +146,10 @@ pub struct TableArgs {
     /// Write the Markdown table to this file instead of printing it.
     #[arg(long)]
     pub markdown: Option<PathBuf>,
+    /// Write each run's entry (the value it adds to its cell) as CSV, one line per run,
+    /// to this file.
+    #[arg(long, value_name = "PATH")]
+    pub per_run: Option<PathBuf>,
     /// Make each run's entry the mean of its last N epochs' test return instead of its
     /// best epoch's (the paper's statistic, which a lucky epoch lifts). Epochs without a
     /// test return are skipped.

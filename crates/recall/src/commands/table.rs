@@ -1,7 +1,7 @@
-//! `recall table DIRS... [--finished] [--csv PATH] [--markdown PATH] [--last N]`: the
-//! paper's table of maximum average test returns (mean ± std over seeds, best per task
-//! version in bold) from run directories, or of each run's last N epochs' mean. Prints
-//! Markdown unless told to write files. The maths is in `recall_lab::table`.
+//! `recall table DIRS... [--finished] [--csv PATH] [--per-run PATH] [--markdown PATH]
+//! [--last N]`: the paper's table of maximum average test returns (mean ± std over seeds,
+//! best per task version in bold) from run directories, or of each run's last N epochs'
+//! mean, and each run's entry on its own line. Prints Markdown unless told to write files. The maths is in `recall_lab::table`.
 
 use std::io::Write;
 
@@ -19,17 +19,17 @@ pub fn run(args: TableArgs) -> anyhow::Result<()> {
     if table.tasks.is_empty() {
         anyhow::bail!("none of the {} runs has a test return yet", runs.len());
     }
-    if let Some(path) = &args.csv {
-        std::fs::write(path, table.csv())?;
-        eprintln!("wrote {}", path.display());
-    }
-    match &args.markdown {
-        Some(path) => {
-            std::fs::write(path, table.markdown())?;
+    let files = [(&args.csv, table.csv()), (&args.per_run, table.per_run_csv()), (&args.markdown, table.markdown())];
+    let mut wrote_any = false;
+    for (path, text) in files {
+        if let Some(path) = path {
+            std::fs::write(path, text)?;
             eprintln!("wrote {}", path.display());
+            wrote_any = true;
         }
-        None if args.csv.is_none() => write!(std::io::stdout().lock(), "{}", table.markdown())?,
-        None => {}
+    }
+    if !wrote_any {
+        write!(std::io::stdout().lock(), "{}", table.markdown())?;
     }
     Ok(())
 }
