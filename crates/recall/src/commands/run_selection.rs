@@ -8,24 +8,26 @@ use crate::cli::RunSelection;
 
 impl RunSelection {
     pub fn read(&self) -> anyhow::Result<Vec<RunRecord>> {
-        let runs = read_runs(&self.dirs)?;
-        // Asked once a run: it looks for the run's done marker.
-        let is_short: Vec<bool> = runs.iter().map(RunRecord::is_short).collect();
+        // Each run is asked once: it looks for the run's done marker.
+        let runs: Vec<(RunRecord, bool)> = read_runs(&self.dirs)?
+            .into_iter()
+            .map(|run| {
+                let short = run.is_short();
+                (run, short)
+            })
+            .collect();
         let short: Vec<String> =
-            runs.iter().zip(&is_short).filter(|(_, s)| **s).map(|(run, _)| run.dir.display().to_string()).collect();
-        if short.is_empty() {
-            return Ok(runs);
-        }
-        if !self.finished {
+            runs.iter().filter(|(_, short)| *short).map(|(run, _)| run.dir.display().to_string()).collect();
+        if !short.is_empty() && self.finished {
+            eprintln!("left out {} runs that end before their train.total_steps: {}", short.len(), short.join(", "));
+        } else if !short.is_empty() {
             eprintln!(
                 "note: {} runs end before their train.total_steps (still going, or stopped early), and count with \
                  the epochs they have (--finished leaves them out): {}",
                 short.len(),
                 short.join(", ")
             );
-            return Ok(runs);
         }
-        eprintln!("left out {} runs that end before their train.total_steps: {}", short.len(), short.join(", "));
-        Ok(runs.into_iter().zip(is_short).filter(|(_, s)| !s).map(|(run, _)| run).collect())
+        Ok(runs.into_iter().filter(|(_, short)| !(self.finished && *short)).map(|(run, _)| run).collect())
     }
 }
