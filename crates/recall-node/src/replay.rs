@@ -391,7 +391,7 @@ mod tests {
     }
 
     /// `n` Pendulum transitions of `actor`'s episode `episode`, none of them its last.
-    fn steps(actor: &str, episode: u64, n: usize) -> Vec<u8> {
+    fn chunk(actor: &str, episode: u64, n: usize) -> TransitionChunk {
         let mut chunk = TransitionChunk::empty(actor, episode, 0, 3, 1);
         chunk.obs = vec![0.5; 3 * n];
         chunk.act = vec![0.25; n];
@@ -399,7 +399,11 @@ mod tests {
         chunk.next_obs = vec![0.5; 3 * n];
         chunk.terminated = vec![false; n];
         chunk.truncated = vec![false; n];
-        encode(&chunk)
+        chunk
+    }
+
+    fn steps(actor: &str, episode: u64, n: usize) -> Vec<u8> {
+        encode(&chunk(actor, episode, n))
     }
 
     /// Stores `n` more Pendulum transitions of one episode.
@@ -479,12 +483,7 @@ mod tests {
     fn an_actor_gone_between_episodes_has_nothing_cut() {
         let mut server = server("async");
         let start = Instant::now();
-        let mut last = TransitionChunk::empty("actor1", 7, 0, 3, 1);
-        last.obs = vec![0.5; 3];
-        last.act = vec![0.25];
-        last.reward = vec![-1.0];
-        last.next_obs = vec![0.5; 3];
-        last.terminated = vec![false];
+        let mut last = chunk("actor1", 7, 1);
         last.truncated = vec![true];
         server.insert(&steps("actor1", 7, 2), start);
         server.insert(&encode(&last), start);
