@@ -244,9 +244,7 @@ fn separate_processes_train_and_survive_a_killed_actor_and_garbage() {
         &everyone,
         || {
             field(newest(&metrics(&watch), "replay", "replay0"), "cut_short") >= 1
-                || std::fs::read_to_string(&replay.stderr).is_ok_and(|log| {
-                    log.lines().any(|l| l.contains("actor gone between episodes") && l.contains("\"actor1\""))
-                })
+                || logged_line(&replay, &["actor gone between episodes", "\"actor1\""]).is_some()
         },
     );
 
@@ -317,10 +315,15 @@ fn signal(process: &Process, signal: &str) {
     assert!(status.is_ok_and(|s| s.success()), "kill -{signal} {} failed", process.name);
 }
 
+/// The first line of `process`'s log that contains every one of `parts`.
+fn logged_line(process: &Process, parts: &[&str]) -> Option<String> {
+    let log = std::fs::read_to_string(&process.stderr).ok()?;
+    log.lines().find(|l| parts.iter().all(|part| l.contains(part))).map(str::to_string)
+}
+
 /// The number after `key=` in the first line of `process`'s log that contains `line`.
 fn logged_number(process: &Process, line: &str, key: &str) -> Option<u64> {
-    let log = std::fs::read_to_string(&process.stderr).unwrap_or_default();
-    let line = log.lines().find(|l| l.contains(line))?;
+    let line = logged_line(process, &[line])?;
     let rest = line.split(&format!("{key}=")).nth(1)?;
     rest.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok()
 }

@@ -90,7 +90,6 @@ pub struct ResultTable {
 
 impl ResultTable {
     pub fn from_runs(runs: &[RunRecord], statistic: RunStatistic) -> Result<Self, LabError> {
-        let mut per_run: BTreeMap<(String, String), Vec<f64>> = BTreeMap::new();
         let mut entries = Vec::new();
         let mut without_test_return = Vec::new();
         for run in runs {
@@ -100,28 +99,23 @@ impl ResultTable {
             })?;
             let returns: Vec<f64> = returns.into_iter().filter(|v| v.is_finite()).collect();
             match statistic.of(&returns) {
-                Some(value) => {
-                    per_run.entry((run.task.clone(), run.exp_name.clone())).or_default().push(value);
-                    entries.push(RunEntry {
-                        dir: run.dir.clone(),
-                        task: run.task.clone(),
-                        algorithm: run.exp_name.clone(),
-                        value,
-                    });
-                }
+                Some(value) => entries.push(RunEntry {
+                    dir: run.dir.clone(),
+                    task: run.task.clone(),
+                    algorithm: run.exp_name.clone(),
+                    value,
+                }),
                 None => without_test_return.push(run.dir.clone()),
             }
+        }
+        let mut per_run: BTreeMap<(String, String), Vec<f64>> = BTreeMap::new();
+        for entry in &entries {
+            per_run.entry((entry.task.clone(), entry.algorithm.clone())).or_default().push(entry.value);
         }
         let mut tasks: Vec<String> =
             per_run.keys().map(|(t, _)| t.clone()).collect::<BTreeSet<_>>().into_iter().collect();
         tasks.sort_by_key(|t| task_version_order(t));
-        entries.sort_by(|a, b| {
-            (task_version_order(&a.task), &a.algorithm, &a.dir).cmp(&(
-                task_version_order(&b.task),
-                &b.algorithm,
-                &b.dir,
-            ))
-        });
+        entries.sort_by_cached_key(|e| (task_version_order(&e.task), e.algorithm.clone(), e.dir.clone()));
         let algorithms = per_run.keys().map(|(_, a)| a.clone()).collect::<BTreeSet<_>>().into_iter().collect();
         let cells = per_run
             .into_iter()

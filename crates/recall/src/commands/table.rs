@@ -1,7 +1,8 @@
 //! `recall table DIRS... [--finished] [--csv PATH] [--per-run PATH] [--markdown PATH]
 //! [--last N]`: the paper's table of maximum average test returns (mean ± std over seeds,
 //! best per task version in bold) from run directories, or of each run's last N epochs'
-//! mean, and each run's entry on its own line. Prints Markdown unless told to write files. The maths is in `recall_lab::table`.
+//! mean, and each run's entry on its own line. Prints Markdown unless told to write
+//! files. The maths is in `recall_lab::table`.
 
 use std::io::Write;
 
