@@ -277,6 +277,13 @@ fn the_table_of_hand_made_runs_has_the_hand_computed_numbers() {
     assert!(stdout.starts_with("Average test return over the last 2 epochs"), "{stdout}");
     assert!(stdout.contains("| Pendulum/MDP | **-75.0 ± 17.8** | -122.5 ± 37.5 |\n"), "{stdout}");
     assert!(failed(&recall(&["table", "runs", "--last", "0"], dir)).contains("--last"));
+    // Another column: each run's most steps. TD3 on MDP: 3000 and 2000; LSTM-TD3(5): 2000
+    // (its nan epoch has steps), 2000 and 1000, mean 1666.7, std 471.4.
+    let (stdout, _) = succeeded(&recall(&["table", "runs", "--column", "TotalEnvInteracts"], dir));
+    assert!(stdout.starts_with("Maximum TotalEnvInteracts (the maximum over epochs of TotalEnvInteracts)"), "{stdout}");
+    assert!(stdout.contains("| Pendulum/MDP | 1666.7 ± 471.4 | **2500.0 ± 500.0** |\n"), "{stdout}");
+    let error = failed(&recall(&["table", "runs", "--column", "Distance"], dir));
+    assert!(error.contains("no progress column `Distance` (nor `AverageDistance`)"), "{error}");
     succeeded(&recall(&["table", "runs", "--csv", "table.csv"], dir));
     let csv = std::fs::read_to_string(dir.join("table.csv")).unwrap();
     let lines: Vec<&str> = csv.lines().collect();

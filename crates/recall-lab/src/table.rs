@@ -2,7 +2,8 @@
 //! maximum over epochs of each run's average test return (`AverageTestEpRet`), then the
 //! mean ± standard deviation of those maxima over the runs (the seeds). The best mean
 //! of each task version is in bold, as in the paper. The same table can be made of each
-//! run's mean over its last epochs instead, which a lucky epoch does not lift.
+//! run's mean over its last epochs instead, which a lucky epoch does not lift, and of
+//! any other progress column (the distance a test episode covers, say).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::PathBuf;
@@ -10,7 +11,7 @@ use std::path::PathBuf;
 use crate::runs::{RunRecord, task_version_order};
 use crate::{LabError, mean_std};
 
-/// The progress column the table is made of.
+/// The progress column the paper's table is made of.
 pub const TEST_RETURN: &str = "AverageTestEpRet";
 
 /// What each run contributes to its cell.
@@ -33,22 +34,26 @@ impl RunStatistic {
         }
     }
 
-    /// The statistic's name in the CSV: `best_epoch` or `last_N_epochs`.
-    fn csv_name(self) -> String {
-        match self {
+    /// The statistic's name in the CSV: `best_epoch` or `last_N_epochs`, with `_of_<column>`
+    /// after it when the column is not the test return.
+    fn csv_name(self, column: &str) -> String {
+        let name = match self {
             Self::BestEpoch => "best_epoch".to_string(),
             Self::LastEpochs(n) => format!("last_{n}_epochs"),
-        }
+        };
+        if column == TEST_RETURN { name } else { format!("{name}_of_{column}") }
     }
 
-    fn caption(self) -> String {
+    fn caption(self, column: &str) -> String {
+        let what = if column == TEST_RETURN { "average test return" } else { column };
         match self {
-            Self::BestEpoch => format!("Maximum average test return (the maximum over epochs of {TEST_RETURN})"),
+            Self::BestEpoch => format!("Maximum {what} (the maximum over epochs of {column})"),
             Self::LastEpochs(n) => {
                 let epochs = if n == 1 { "epoch".to_string() } else { format!("{n} epochs") };
+                let what = if column == TEST_RETURN { "Average test return" } else { column };
                 format!(
-                    "Average test return over the last {epochs} (each run's mean of {TEST_RETURN} over its last \
-                     {epochs}, epochs without one skipped)"
+                    "{what} over the last {epochs} (each run's mean of {column} over its last {epochs}, epochs \
+                     without one skipped)"
                 )
             }
         }
@@ -73,7 +78,7 @@ pub struct RunEntry {
     pub value: f64,
 }
 
-/// The table: task versions as rows, algorithms as columns.
+/// The table: task versions as rows, algorithms as columns, made of one progress column.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ResultTable {
     /// Task versions in the paper's order (MDP, RV, FLK, RN, RSM).
@@ -83,29 +88,33 @@ pub struct ResultTable {
     cells: BTreeMap<(String, String), Cell>,
     /// Every run's entry, in the table's order, then by run directory.
     pub entries: Vec<RunEntry>,
-    /// Runs left out because no epoch has a test return yet.
-    pub without_test_return: Vec<PathBuf>,
+    /// Runs left out because no epoch has a value in the column yet.
+    pub without_value: Vec<PathBuf>,
+    /// The progress column each run's entry is made of.
+    pub column: String,
     statistic: RunStatistic,
 }
 
 impl ResultTable {
-    pub fn from_runs(runs: &[RunRecord], statistic: RunStatistic) -> Result<Self, LabError> {
+    /// The table of `column` (`TEST_RETURN` for the paper's), each run entering `statistic`
+    /// of its epochs' finite values.
+    pub fn from_runs(runs: &[RunRecord], column: &str, statistic: RunStatistic) -> Result<Self, LabError> {
         let mut entries = Vec::new();
-        let mut without_test_return = Vec::new();
+        let mut without_value = Vec::new();
         for run in runs {
-            let returns = run.progress.column(TEST_RETURN).ok_or_else(|| LabError::RunDir {
+            let values = run.progress.column(column).ok_or_else(|| LabError::RunDir {
                 dir: run.dir.clone(),
-                message: format!("progress.txt has no {TEST_RETURN} column"),
+                message: format!("progress.txt has no {column} column"),
             })?;
-            let returns: Vec<f64> = returns.into_iter().filter(|v| v.is_finite()).collect();
-            match statistic.of(&returns) {
+            let values: Vec<f64> = values.into_iter().filter(|v| v.is_finite()).collect();
+            match statistic.of(&values) {
                 Some(value) => entries.push(RunEntry {
                     dir: run.dir.clone(),
                     task: run.task.clone(),
                     algorithm: run.exp_name.clone(),
                     value,
                 }),
-                None => without_test_return.push(run.dir.clone()),
+                None => without_value.push(run.dir.clone()),
             }
         }
         let mut per_run: BTreeMap<(String, String), Vec<f64>> = BTreeMap::new();
@@ -124,7 +133,7 @@ impl ResultTable {
                 (key, Cell { per_run, mean, std })
             })
             .collect();
-        Ok(Self { tasks, algorithms, cells, entries, without_test_return, statistic })
+        Ok(Self { tasks, algorithms, cells, entries, without_value, column: column.to_string(), statistic })
     }
 
     pub fn cell(&self, task: &str, algorithm: &str) -> Option<&Cell> {
@@ -144,9 +153,10 @@ impl ResultTable {
             (Some(a), Some(b)) => format!("{a} to {b} seeds (the CSV's `runs` column has each count)"),
             _ => "no seeds".to_string(),
         };
+        let best = if self.column == TEST_RETURN { "best" } else { "highest" };
         let mut out = format!(
-            "{}, mean ± standard deviation over {seeds}; the best of each task version in bold.\n\n",
-            self.statistic.caption()
+            "{}, mean ± standard deviation over {seeds}; the {best} of each task version in bold.\n\n",
+            self.statistic.caption(&self.column)
         );
         out += &format!("| task | {} |\n", self.algorithms.join(" | "));
         out += &format!("| --- |{}\n", " --- |".repeat(self.algorithms.len()));
@@ -169,7 +179,7 @@ impl ResultTable {
     /// One line per algorithm and task version, full precision:
     /// `task,algorithm,runs,mean,std,best,statistic`, the last naming what each run entered.
     pub fn csv(&self) -> String {
-        let statistic = self.statistic.csv_name();
+        let statistic = self.statistic.csv_name(&self.column);
         let mut out = String::from("task,algorithm,runs,mean,std,best,statistic\n");
         for task in &self.tasks {
             let best = self.best(task);
@@ -194,7 +204,7 @@ impl ResultTable {
     /// One line per run, full precision: `task,algorithm,run,value,statistic`, `run` being
     /// the run directory and `value` what the run entered in its cell.
     pub fn per_run_csv(&self) -> String {
-        let statistic = self.statistic.csv_name();
+        let statistic = self.statistic.csv_name(&self.column);
         let mut out = String::from("task,algorithm,run,value,statistic\n");
         for entry in &self.entries {
             let fields = [&entry.task, &entry.algorithm, &entry.dir.display().to_string()].map(|f| csv_field(f));
@@ -236,13 +246,13 @@ mod tests {
             run("TD3", "Pendulum/POMDP-FLK(0.2)", 0, &[-700.0]),
             run("TD3", "Pendulum/POMDP-RV", 0, &[f64::NAN]),
         ];
-        let table = ResultTable::from_runs(&runs, RunStatistic::BestEpoch).unwrap();
+        let table = ResultTable::from_runs(&runs, TEST_RETURN, RunStatistic::BestEpoch).unwrap();
         assert_eq!(table.tasks, ["Pendulum/MDP", "Pendulum/POMDP-FLK(0.2)"]);
         assert_eq!(table.algorithms, ["LSTM-TD3(5)", "TD3"]);
         let td3 = table.cell("Pendulum/MDP", "TD3").unwrap();
         // Maxima -200 and -100: mean -150, population std 50.
         assert_eq!((td3.per_run.as_slice(), td3.mean, td3.std), (&[-200.0, -100.0][..], -150.0, 50.0));
-        assert_eq!(table.without_test_return, [PathBuf::from("TD3-Pendulum/POMDP-RV-0")]);
+        assert_eq!(table.without_value, [PathBuf::from("TD3-Pendulum/POMDP-RV-0")]);
         let markdown = table.markdown();
         assert!(markdown.contains("over 1 to 2 seeds"), "{markdown}");
         assert!(markdown.contains("| Pendulum/MDP | -400.0 ± 0.0 | **-150.0 ± 50.0** |"), "{markdown}");
@@ -264,7 +274,7 @@ mod tests {
         );
 
         // The last two epochs with a return: (-200 - 300) / 2 and (-800 - 100) / 2.
-        let last = ResultTable::from_runs(&runs, RunStatistic::LastEpochs(2)).unwrap();
+        let last = ResultTable::from_runs(&runs, TEST_RETURN, RunStatistic::LastEpochs(2)).unwrap();
         let td3 = last.cell("Pendulum/MDP", "TD3").unwrap();
         assert_eq!((td3.per_run.as_slice(), td3.mean, td3.std), (&[-250.0, -450.0][..], -350.0, 100.0));
         assert_eq!(last.cell("Pendulum/MDP", "LSTM-TD3(5)").unwrap().per_run, [-400.0], "fewer epochs than asked");
@@ -276,11 +286,43 @@ mod tests {
         assert!(last.csv().contains("Pendulum/MDP,TD3,2,-350,100,true,last_2_epochs\n"), "{}", last.csv());
     }
 
+    /// `run` with a second progress column, one value per epoch.
+    fn with_column(mut run: RunRecord, name: &str, values: &[f64]) -> RunRecord {
+        run.progress.columns.push(name.into());
+        for (row, value) in run.progress.rows.iter_mut().zip(values) {
+            row.push(*value);
+        }
+        run
+    }
+
+    #[test]
+    fn a_table_of_another_column_is_made_the_same_way_and_names_it() {
+        let runs = [
+            with_column(run("TD3", "Hopper/MDP", 0, &[100.0, 300.0]), "AverageTestDistance", &[2.0, 1.5]),
+            with_column(run("TD3", "Hopper/MDP", 1, &[200.0, 100.0]), "AverageTestDistance", &[f64::NAN, 4.0]),
+        ];
+        let table = ResultTable::from_runs(&runs, "AverageTestDistance", RunStatistic::BestEpoch).unwrap();
+        let td3 = table.cell("Hopper/MDP", "TD3").unwrap();
+        assert_eq!((td3.per_run.as_slice(), td3.mean, td3.std), (&[2.0, 4.0][..], 3.0, 1.0));
+        let markdown = table.markdown();
+        let caption = "Maximum AverageTestDistance (the maximum over epochs of AverageTestDistance), mean ± \
+                       standard deviation over 2 seeds; the highest of each task version in bold.";
+        assert!(markdown.starts_with(caption), "{markdown}");
+        let csv = table.csv();
+        assert!(csv.ends_with("Hopper/MDP,TD3,2,3,1,true,best_epoch_of_AverageTestDistance\n"), "{csv}");
+        assert!(table.per_run_csv().ends_with("TD3-Hopper/MDP-1,4,best_epoch_of_AverageTestDistance\n"));
+
+        let last = ResultTable::from_runs(&runs, "AverageTestDistance", RunStatistic::LastEpochs(1)).unwrap();
+        assert_eq!(last.cell("Hopper/MDP", "TD3").unwrap().per_run, [1.5, 4.0]);
+        assert!(last.markdown().starts_with("AverageTestDistance over the last epoch (each run's mean of"));
+        assert!(last.csv().contains(",last_1_epochs_of_AverageTestDistance\n"), "{}", last.csv());
+    }
+
     #[test]
     fn a_run_without_the_test_return_column_is_named() {
         let mut bad = run("TD3", "Pendulum/MDP", 0, &[1.0]);
         bad.progress.columns[1] = "Other".into();
-        let error = ResultTable::from_runs(&[bad], RunStatistic::BestEpoch).unwrap_err().to_string();
+        let error = ResultTable::from_runs(&[bad], TEST_RETURN, RunStatistic::BestEpoch).unwrap_err().to_string();
         assert!(error.contains("TD3-Pendulum/MDP-0") && error.contains("no AverageTestEpRet column"), "{error}");
     }
 

@@ -155,6 +155,10 @@ pub struct TableArgs {
     /// test return are skipped.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
     pub last: Option<u32>,
+    /// The progress column the table is made of, e.g. TestDistance (for
+    /// AverageTestDistance): each run enters its maximum, or its last N epochs' mean.
+    #[arg(long, default_value = "AverageTestEpRet")]
+    pub column: String,
 }
 
 #[derive(Debug, clap::Args)]

@@ -4,20 +4,13 @@
 //! `PREFIX.svg`. Runs logged before the column existed are left out, and named. The
 //! figure is drawn by `recall_lab::plot`.
 
-use recall_lab::curves::{learning_curves, resolve_column};
+use recall_lab::curves::learning_curves;
 use recall_lab::plot::LearningCurves;
 
 use crate::cli::PlotArgs;
 
 pub fn run(args: PlotArgs) -> anyhow::Result<()> {
-    let runs = args.runs.read()?;
-    let column = resolve_column(&runs, &args.column)?;
-    let (runs, without_column): (Vec<_>, Vec<_>) =
-        runs.into_iter().partition(|run| run.progress.columns.contains(&column));
-    if !without_column.is_empty() {
-        let dirs: Vec<String> = without_column.iter().map(|run| run.dir.display().to_string()).collect();
-        eprintln!("left out {} runs logged without {column}: {}", dirs.len(), dirs.join(", "));
-    }
+    let (runs, column) = args.runs.read_with_column(&args.column)?;
     let curves = learning_curves(&runs, &column)?;
     if curves.is_empty() {
         anyhow::bail!("none of the {} runs has a value in {column} yet", runs.len());

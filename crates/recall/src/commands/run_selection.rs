@@ -1,7 +1,9 @@
 //! The run directories `recall table` and `recall plot` read, and what is said about the
 //! runs still short of their total steps: counted with the epochs they have, or left out
-//! with `--finished`. Either way they are named.
+//! with `--finished`. Either way they are named. The same for runs logged before the
+//! column asked for existed.
 
+use recall_lab::curves::resolve_column;
 use recall_lab::runs::{RunRecord, read_runs};
 
 use crate::cli::RunSelection;
@@ -29,5 +31,20 @@ impl RunSelection {
             );
         }
         Ok(runs.into_iter().filter(|(_, short)| !(self.finished && *short)).map(|(run, _)| run).collect())
+    }
+
+    /// The runs with the progress column `name` names (`resolve_column`: the column, or
+    /// `Average<name>`), and that column's name. Runs logged before the column existed are
+    /// left out, and named.
+    pub fn read_with_column(&self, name: &str) -> anyhow::Result<(Vec<RunRecord>, String)> {
+        let runs = self.read()?;
+        let column = resolve_column(&runs, name)?;
+        let (runs, without_column): (Vec<_>, Vec<_>) =
+            runs.into_iter().partition(|run| run.progress.columns.contains(&column));
+        if !without_column.is_empty() {
+            let dirs: Vec<String> = without_column.iter().map(|run| run.dir.display().to_string()).collect();
+            eprintln!("left out {} runs logged without {column}: {}", dirs.len(), dirs.join(", "));
+        }
+        Ok((runs, column))
     }
 }

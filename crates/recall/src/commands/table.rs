@@ -1,8 +1,8 @@
 //! `recall table DIRS... [--finished] [--csv PATH] [--per-run PATH] [--markdown PATH]
-//! [--last N]`: the paper's table of maximum average test returns (mean ± std over seeds,
-//! best per task version in bold) from run directories, or of each run's last N epochs'
-//! mean, and each run's entry on its own line. Prints Markdown unless told to write
-//! files. The maths is in `recall_lab::table`.
+//! [--last N] [--column NAME]`: the paper's table of maximum average test returns (mean ±
+//! std over seeds, best per task version in bold) from run directories, or of each run's
+//! last N epochs' mean, or of another progress column, and each run's entry on its own
+//! line. Prints Markdown unless told to write files. The maths is in `recall_lab::table`.
 
 use std::io::Write;
 
@@ -11,14 +11,14 @@ use recall_lab::table::{ResultTable, RunStatistic};
 use crate::cli::TableArgs;
 
 pub fn run(args: TableArgs) -> anyhow::Result<()> {
-    let runs = args.runs.read()?;
+    let (runs, column) = args.runs.read_with_column(&args.column)?;
     let statistic = args.last.map_or(RunStatistic::BestEpoch, |n| RunStatistic::LastEpochs(n as usize));
-    let table = ResultTable::from_runs(&runs, statistic)?;
-    for dir in &table.without_test_return {
-        eprintln!("left out {}: no epoch has a test return yet", dir.display());
+    let table = ResultTable::from_runs(&runs, &column, statistic)?;
+    for dir in &table.without_value {
+        eprintln!("left out {}: no epoch has a value in {column} yet", dir.display());
     }
     if table.tasks.is_empty() {
-        anyhow::bail!("none of the {} runs has a test return yet", runs.len());
+        anyhow::bail!("none of the {} runs has a value in {column} yet", runs.len());
     }
     let files = [(&args.csv, table.csv()), (&args.per_run, table.per_run_csv()), (&args.markdown, table.markdown())];
     let mut wrote_any = false;
