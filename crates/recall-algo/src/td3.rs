@@ -8,7 +8,9 @@
 //! | `policy_delay` | actor and targets step every `d`-th update | `d = 1`: every update (DDPG) |
 //!
 //! The networks (recurrent, MLP, or MLP on an observation window) come from the
-//! [`NetSpec`]; the update does not depend on them.
+//! [`NetSpec`]; the update does not depend on them. The critics have a spec of their own
+//! only where `algo.critic_past_actions` takes the past actions out of their history (or
+//! puts them in): the batch is then uploaded once for the actor and once for the critics.
 //!
 //! With `train.threads` ≥ 2 the two critics (their targets, then their losses and gradients)
 //! run side by side on threads of their own. The numbers do not change: each critic's
@@ -43,6 +45,8 @@ struct Settings {
 /// A TD3-family learner: actor, one or two critics, their targets and optimisers.
 pub(crate) struct Td3 {
     spec: NetSpec,
+    /// The critics' spec, where it differs from the actor's.
+    critic_spec: Option<NetSpec>,
     settings: Settings,
     scale: ActionScale,
     actor: Trained<Actor>,
@@ -67,8 +71,9 @@ impl Td3 {
         seed: u64,
         threads: usize,
     ) -> Result<Self, AlgoError> {
+        let critic_spec = Some(spec.for_critics(algo)).filter(|critics| *critics != spec);
         let build_actor = |vb: VarBuilder| Actor::new(&spec, scale.clone(), vb);
-        let build_critic = |vb: VarBuilder| Critic::new(&spec, vb);
+        let build_critic = |vb: VarBuilder| Critic::new(critic_spec.as_ref().unwrap_or(&spec), vb);
         let actor = Trained::new(seed, Stream::Actor, "actor", build_actor)?;
         let actor_targ = actor.target("actor", build_actor)?;
         let count = if algo.double_critic { 2 } else { 1 };
@@ -91,7 +96,19 @@ impl Td3 {
             target_noise: algo.target_noise as f32,
             noise_clip: algo.noise_clip as f32,
         };
-        Ok(Self { spec, settings, scale, actor, actor_targ, critics, actor_opt, critic_opt, updates: 0, threads })
+        Ok(Self {
+            spec,
+            critic_spec,
+            settings,
+            scale,
+            actor,
+            actor_targ,
+            critics,
+            actor_opt,
+            critic_opt,
+            updates: 0,
+            threads,
+        })
     }
 
     pub(crate) fn updates(&self) -> u64 {
@@ -119,7 +136,8 @@ impl Td3 {
         let (b, act_dim) = (batch.batch_size, self.spec.act_dim);
         // h and h' come from the batch; h' of an episode's first transition is (o_0, a_0) with
         // length 1, as the paper's equation says (the reference code gives zeros there).
-        let (o, o2) = observations(&self.spec, batch)?;
+        let inputs = self.inputs(batch)?;
+        let ((o, _), (critic_o, _)) = (inputs.actor(), inputs.critics());
         let a = matrix(&batch.act, b, act_dim)?;
 
         // y = r + γ (1 - terminated) min_j Q_j^-(o', a~, h'). When this update will step the
@@ -128,14 +146,14 @@ impl Td3 {
         let actor_due = (self.updates + 1).is_multiple_of(s.policy_delay);
         let (y, acted) = beside(
             self.threads,
-            || self.target(batch, &o2, rng),
-            || actor_due.then(|| self.actor.net.forward(&o)).transpose(),
+            || self.target(batch, &inputs, rng),
+            || actor_due.then(|| self.actor.net.forward(o)).transpose(),
         );
         let (y, acted) = (Tensor::from_vec(y?, b, &Device::Cpu)?, acted?);
 
         // Critic loss: sum over critics of mean (Q_j(o, a, h) - y)², each critic's part
         // backpropagated on its own (its gradients depend on its part alone).
-        let losses = side_by_side(self.threads, &self.critics, |(critic, _)| CriticLoss::of(critic, &o, &a, &y));
+        let losses = side_by_side(self.threads, &self.critics, |(critic, _)| CriticLoss::of(critic, critic_o, &a, &y));
         let losses = losses.into_iter().collect::<Result<Vec<_>, _>>()?;
         let mut report = UpdateReport { loss_q: losses.iter().map(|part| part.mse).sum(), ..UpdateReport::default() };
         let valued: Vec<Valued> = losses.iter().map(|part| part.valued.clone()).collect();
@@ -153,7 +171,7 @@ impl Td3 {
 
         // Actor loss: -mean Q_1(o, mu(o, h), h). Only the actor's parameters step here, so the
         // critic runs through its frozen view and records no gradient for its own parameters.
-        let q_pi = self.critics[0].0.frozen.forward(&o, &acted.action)?.q;
+        let q_pi = self.critics[0].0.frozen.forward(critic_o, &acted.action)?.q;
         let loss_pi = q_pi.mean_all()?.neg()?;
         let loss_pi_value: f32 = loss_pi.to_scalar()?;
         report.loss_pi = Some(loss_pi_value);
@@ -178,8 +196,9 @@ impl Td3 {
     /// The TD target `y = r + γ (1 - terminated) min_j Q_j^-(o', a~, h')` with the target
     /// action `a~ = clamp(mu^-(o', h') + clip(N(0, σ), -c, c))` (noise only with
     /// `target_smoothing`; the minimum over one critic without `double_critic`).
-    pub(crate) fn target(&self, batch: &Batch, o2: &Observation, rng: &mut ChaCha8Rng) -> Result<Vec<f32>, AlgoError> {
+    fn target(&self, batch: &Batch, inputs: &Inputs, rng: &mut ChaCha8Rng) -> Result<Vec<f32>, AlgoError> {
         let s = &self.settings;
+        let ((_, o2), (_, critic_o2)) = (inputs.actor(), inputs.critics());
         let mut a2 = self.actor_targ.net.forward(o2)?.action;
         if s.target_smoothing {
             let normal = Normal::new(0.0, s.target_noise).map_err(|e| AlgoError::Config(e.to_string()))?;
@@ -189,7 +208,7 @@ impl Td3 {
         }
         let a2 = self.scale.clamp(&a2)?;
         let targets = side_by_side(self.threads, &self.critics, |(_, target)| {
-            Ok::<_, AlgoError>(target.net.forward(o2, &a2)?.q.to_vec1::<f32>()?)
+            Ok::<_, AlgoError>(target.net.forward(critic_o2, &a2)?.q.to_vec1::<f32>()?)
         });
         let mut q_next = vec![f32::INFINITY; batch.batch_size];
         for q in targets {
@@ -224,11 +243,16 @@ impl Td3 {
         Ok(())
     }
 
-    /// [`Td3::target`] with the batch's `(o', h')` uploaded first, for tests.
+    /// The batch uploaded for the actor and, where their spec differs, for the critics.
+    fn inputs(&self, batch: &Batch) -> Result<Inputs, AlgoError> {
+        let critics = self.critic_spec.as_ref().map(|spec| observations(spec, batch)).transpose()?;
+        Ok(Inputs { actor: observations(&self.spec, batch)?, critics })
+    }
+
+    /// [`Td3::target`] with the batch uploaded first, for tests.
     #[cfg(test)]
     pub(crate) fn target_of_batch(&self, batch: &Batch, rng: &mut ChaCha8Rng) -> Result<Vec<f32>, AlgoError> {
-        let (_, o2) = observations(&self.spec, batch)?;
-        self.target(batch, &o2, rng)
+        self.target(batch, &self.inputs(batch)?, rng)
     }
 
     /// Every parameter of the trained and target networks, for tests.
@@ -239,6 +263,23 @@ impl Td3 {
             all.extend([&critic.params, &target.params]);
         }
         all
+    }
+}
+
+/// A batch's `(o, h)` and `(o', h')`, uploaded for the actor and, where the critics' spec
+/// differs, for the critics.
+struct Inputs {
+    actor: (Observation, Observation),
+    critics: Option<(Observation, Observation)>,
+}
+
+impl Inputs {
+    fn actor(&self) -> (&Observation, &Observation) {
+        (&self.actor.0, &self.actor.1)
+    }
+
+    fn critics(&self) -> (&Observation, &Observation) {
+        self.critics.as_ref().map_or(self.actor(), |(o, o2)| (o, o2))
     }
 }
 

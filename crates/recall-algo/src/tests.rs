@@ -8,7 +8,7 @@ use recall_env::ActionBounds;
 use recall_nn::Params;
 use recall_replay::Batch;
 
-use crate::{Agent, Policy};
+use crate::{Agent, Policy, UpdateReport};
 
 const O: usize = 3;
 const A: usize = 2;
@@ -199,6 +199,35 @@ fn every_update_steps_the_critics_and_reports_their_memory() {
     let (mean, (lo, hi)) = (report.q1_memory.unwrap(), report.q1_memory_range.unwrap());
     assert!(lo <= mean && mean <= hi && lo >= -1.0 && hi <= 1.0, "an LSTM output lies in (-1, 1)");
     assert!(report.q2_memory.is_some() && report.entropy.is_none() && !report.skipped_non_finite);
+}
+
+/// Two agents of one config, one updated on `batch`, the other on `batch` with its past
+/// actions (those of `h`, not of `h'`) negated: the reports of the two updates.
+fn updates_with_negated_past_actions(
+    c: &RunConfig,
+    batch: &Batch,
+    updates: usize,
+) -> Vec<(UpdateReport, UpdateReport)> {
+    let mut negated = batch.clone();
+    negated.hist_act.iter_mut().for_each(|x| *x = -*x);
+    let (mut one, mut two) = (agent(c), agent(c));
+    (0..updates).map(|_| (one.update(batch).unwrap(), two.update(&negated).unwrap())).collect()
+}
+
+#[test]
+fn critics_without_past_actions_read_none_while_the_actor_still_does() {
+    let b = batch(70, 3);
+    // Full: the critics' Q(o, a, h) reads h's past actions.
+    let full = updates_with_negated_past_actions(&config(Algorithm::LstmTd3, 3), &b, 1);
+    assert_ne!(full[0].0.q1, full[0].1.q1);
+    // The reference code's critics: the same first update (critics only, policy delay 2)
+    // whatever h's past actions are; the second steps the actor, which still reads them.
+    let mut c = config(Algorithm::LstmTd3, 3);
+    c.algo.critic_past_actions = Some(false);
+    let reference = updates_with_negated_past_actions(&c, &b, 2);
+    assert_eq!(reference[0].0, reference[0].1);
+    assert_eq!(reference[1].0.q1, reference[1].1.q1, "the critics' second step is the same too");
+    assert_ne!(reference[1].0.act_memory, reference[1].1.act_memory);
 }
 
 #[test]

@@ -71,6 +71,10 @@ pub struct AlgoConfig {
     pub history_length: usize,
     /// Past actions in the history (false = Full−PA); for TD3-OW, true = TD3-OW-AddPastAct.
     pub past_actions: bool,
+    /// lstm-td3: past actions in the critics' history, where it differs from the actor's
+    /// (`past_actions`, when unset). `false` beside `past_actions = true` is what the paper's
+    /// reference code ran: it parses its critic's switch but never passes it on.
+    pub critic_past_actions: Option<bool>,
     /// The current-feature-extraction branch (false = Full−CFE).
     pub current_feature: bool,
     /// Two critics and the clipped double-Q target (false = Full−DC).
@@ -194,6 +198,7 @@ impl Default for AlgoConfig {
             name: Algorithm::LstmTd3,
             history_length: 5,
             past_actions: true,
+            critic_past_actions: None,
             current_feature: true,
             double_critic: true,
             target_smoothing: true,
@@ -262,6 +267,12 @@ impl AlgoConfig {
             Algorithm::LstmTd3 | Algorithm::Td3Ow => self.history_length,
             Algorithm::Td3 | Algorithm::Sac => 0,
         }
+    }
+
+    /// Whether the critics' history holds the past actions: `critic_past_actions`, or
+    /// `past_actions` when that is unset.
+    pub fn critics_see_past_actions(&self) -> bool {
+        self.critic_past_actions.unwrap_or(self.past_actions)
     }
 }
 
@@ -334,6 +345,12 @@ impl RunConfig {
         let recurrent = a.name == Algorithm::LstmTd3;
         if !recurrent && !a.current_feature {
             return Err(("algo.current_feature", "only lstm-td3 has a current-feature branch to remove".into()));
+        }
+        if !recurrent && a.critic_past_actions.is_some() {
+            return Err((
+                "algo.critic_past_actions",
+                "only lstm-td3's critics read a history of their own (use algo.past_actions)".into(),
+            ));
         }
         if a.name == Algorithm::Sac && (!a.double_critic || !a.target_smoothing) {
             return Err(("algo.double_critic", "sac always uses two critics and no target smoothing switch".into()));
@@ -444,6 +461,11 @@ mod tests {
         c.network.memory_cell = MemoryCell::Gru;
         c.task = "Pendulum(max_steps=300)/POMDP-RV+POMDP-RN(0.3)".parse().unwrap();
         assert_eq!(RunConfig::from_toml("round trip", &c.to_toml(), &[]).unwrap(), c);
+        let mut reference = RunConfig::default();
+        reference.algo.critic_past_actions = Some(false);
+        let back = RunConfig::from_toml("round trip", &reference.to_toml(), &[]).unwrap();
+        assert_eq!(back, reference);
+        assert!(back.algo.past_actions && !back.algo.critics_see_past_actions());
     }
 
     #[test]
@@ -467,6 +489,8 @@ mod tests {
         assert_eq!(key_error("[network]\nmlp = [256, 0]\n", &[]).0, "network.mlp");
         assert_eq!(key_error("[train]\nupdate_after = 10\n", &[]).0, "train.update_after");
         assert_eq!(key_error("[algo]\nname = \"td3\"\ncurrent_feature = false\n", &[]).0, "algo.current_feature");
+        let ow = "[algo]\nname = \"td3-ow\"\ncritic_past_actions = false\n";
+        assert_eq!(key_error(ow, &[]).0, "algo.critic_past_actions");
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! What a network is built from: the observation and action sizes and the architecture the
 //! run configuration asks for. One [`NetSpec`] describes the actor and the critics alike;
-//! each adds its own output.
+//! each adds its own output. The one difference the configuration can make between them is
+//! the past actions in an LSTM-TD3 critic's history ([`NetSpec::for_critics`]).
 
 use recall_config::{AlgoConfig, Algorithm, MemoryCell, NetworkConfig};
 
@@ -65,6 +66,16 @@ impl NetSpec {
             },
         };
         Self { obs_dim, act_dim, body }
+    }
+
+    /// The critics' spec: this one, with the critics' own past-actions switch
+    /// (`algo.critic_past_actions`) for LSTM-TD3.
+    pub fn for_critics(&self, algo: &AlgoConfig) -> Self {
+        let mut critics = self.clone();
+        if let Body::Recurrent(r) = &mut critics.body {
+            r.past_actions = algo.critics_see_past_actions();
+        }
+        critics
     }
 
     /// Floats per history step as the networks read it: `O + A`, or `O` without past actions.
