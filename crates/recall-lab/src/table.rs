@@ -44,19 +44,23 @@ impl RunStatistic {
         if column == TEST_RETURN { name } else { format!("{name}_of_{column}") }
     }
 
-    fn caption(self, column: &str) -> String {
-        let what = if column == TEST_RETURN { "average test return" } else { column };
-        match self {
+    /// The caption's opening, and the word for the bold cells: the paper's wording for the
+    /// test return, the column's own name (and "highest") for any other column.
+    fn caption(self, column: &str) -> (String, &'static str) {
+        let (what, bold) = if column == TEST_RETURN { ("average test return", "best") } else { (column, "highest") };
+        let opening = match self {
             Self::BestEpoch => format!("Maximum {what} (the maximum over epochs of {column})"),
             Self::LastEpochs(n) => {
                 let epochs = if n == 1 { "epoch".to_string() } else { format!("{n} epochs") };
-                let what = if column == TEST_RETURN { "Average test return" } else { column };
+                let (first, rest) = what.split_at(1);
                 format!(
-                    "{what} over the last {epochs} (each run's mean of {column} over its last {epochs}, epochs \
-                     without one skipped)"
+                    "{}{rest} over the last {epochs} (each run's mean of {column} over its last {epochs}, epochs \
+                     without one skipped)",
+                    first.to_uppercase()
                 )
             }
-        }
+        };
+        (opening, bold)
     }
 }
 
@@ -153,11 +157,9 @@ impl ResultTable {
             (Some(a), Some(b)) => format!("{a} to {b} seeds (the CSV's `runs` column has each count)"),
             _ => "no seeds".to_string(),
         };
-        let best = if self.column == TEST_RETURN { "best" } else { "highest" };
-        let mut out = format!(
-            "{}, mean ± standard deviation over {seeds}; the {best} of each task version in bold.\n\n",
-            self.statistic.caption(&self.column)
-        );
+        let (opening, bold) = self.statistic.caption(&self.column);
+        let mut out =
+            format!("{opening}, mean ± standard deviation over {seeds}; the {bold} of each task version in bold.\n\n");
         out += &format!("| task | {} |\n", self.algorithms.join(" | "));
         out += &format!("| --- |{}\n", " --- |".repeat(self.algorithms.len()));
         for task in &self.tasks {
