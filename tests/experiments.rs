@@ -277,6 +277,19 @@ fn the_table_of_hand_made_runs_has_the_hand_computed_numbers() {
     assert!(stdout.starts_with("Average test return over the last 2 epochs"), "{stdout}");
     assert!(stdout.contains("| Pendulum/MDP | **-75.0 ± 17.8** | -122.5 ± 37.5 |\n"), "{stdout}");
     assert!(failed(&recall(&["table", "runs", "--last", "0"], dir)).contains("--last"));
+    // One epoch: each run's second epoch. TD3 on MDP: -120 and -90, mean -105, std 15.
+    // LSTM-TD3(5): -70 alone (lstm-mdp-0's second epoch is nan, lstm-mdp-2 has one epoch).
+    let (stdout, stderr) = succeeded(&recall(&["table", "runs", "--epoch", "2"], dir));
+    assert!(stdout.starts_with("Average test return at epoch 2 (each run's AverageTestEpRet at epoch 2"), "{stdout}");
+    assert!(stdout.contains("| Pendulum/MDP | **-70.0 ± 0.0** | -105.0 ± 15.0 |\n"), "{stdout}");
+    assert!(stdout.contains("| Pendulum/POMDP-FLK(0.2) | **-250.0 ± 0.0** | – |\n"), "{stdout}");
+    for run in ["b/lstm-mdp-0", "b/lstm-mdp-2", "b/td3-flk-0", "b/lstm-flk-0"] {
+        let line = format!("left out runs/{run}: no value in AverageTestEpRet at epoch 2");
+        assert!(stderr.contains(&line), "{stderr}");
+    }
+    let error = failed(&recall(&["table", "runs", "--epoch", "9"], dir));
+    assert!(error.contains("none of the 8 runs is in the table: no value in AverageTestEpRet at epoch 9"), "{error}");
+    assert!(failed(&recall(&["table", "runs", "--epoch", "2", "--last", "2"], dir)).contains("cannot be used with"));
     // Another column: each run's most steps. TD3 on MDP: 3000 and 2000; LSTM-TD3(5): 2000
     // (its nan epoch has steps), 2000 and 1000, mean 1666.7, std 471.4.
     let (stdout, _) = succeeded(&recall(&["table", "runs", "--column", "TotalEnvInteracts"], dir));

@@ -2,8 +2,9 @@
 //! maximum over epochs of each run's average test return (`AverageTestEpRet`), then the
 //! mean ± standard deviation of those maxima over the runs (the seeds). The best mean
 //! of each task version is in bold, as in the paper. The same table can be made of each
-//! run's mean over its last epochs instead, which a lucky epoch does not lift, and of
-//! any other progress column (the distance a test episode covers, say).
+//! run's mean over its last epochs instead, which a lucky epoch does not lift, or of its
+//! value at one epoch, and of any other progress column (the distance a test episode
+//! covers, the share of saturated actions).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::PathBuf;
@@ -14,6 +15,9 @@ use crate::{LabError, mean_std};
 /// The progress column the paper's table is made of.
 pub const TEST_RETURN: &str = "AverageTestEpRet";
 
+/// The progress column that numbers the epochs, from 1.
+const EPOCH: &str = "Epoch";
+
 /// What each run contributes to its cell.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum RunStatistic {
@@ -21,16 +25,20 @@ pub enum RunStatistic {
     BestEpoch,
     /// The mean of the average test return over the run's last `n` epochs that have one.
     LastEpochs(usize),
+    /// The value at epoch `n` (epochs count from 1); a run without one there is left out.
+    AtEpoch(u32),
 }
 
 impl RunStatistic {
-    fn of(self, returns: &[f64]) -> Option<f64> {
+    /// The statistic of a run's `(epoch, value)` pairs, those whose value is finite.
+    fn of(self, values: &[(f64, f64)]) -> Option<f64> {
         match self {
-            Self::BestEpoch => returns.iter().copied().reduce(f64::max),
+            Self::BestEpoch => values.iter().map(|&(_, v)| v).reduce(f64::max),
             Self::LastEpochs(n) => {
-                let last = &returns[returns.len().saturating_sub(n)..];
-                (!last.is_empty()).then(|| last.iter().sum::<f64>() / last.len() as f64)
+                let last = &values[values.len().saturating_sub(n)..];
+                (!last.is_empty()).then(|| last.iter().map(|&(_, v)| v).sum::<f64>() / last.len() as f64)
             }
+            Self::AtEpoch(n) => values.iter().find(|&&(epoch, _)| epoch == f64::from(n)).map(|&(_, v)| v),
         }
     }
 
@@ -40,6 +48,7 @@ impl RunStatistic {
         let name = match self {
             Self::BestEpoch => "best_epoch".to_string(),
             Self::LastEpochs(n) => format!("last_{n}_epochs"),
+            Self::AtEpoch(n) => format!("epoch_{n}"),
         };
         if column == TEST_RETURN { name } else { format!("{name}_of_{column}") }
     }
@@ -48,17 +57,20 @@ impl RunStatistic {
     /// test return, the column's own name (and "highest") for any other column.
     fn caption(self, column: &str) -> (String, &'static str) {
         let (what, bold) = if column == TEST_RETURN { ("average test return", "best") } else { (column, "highest") };
+        let (first, rest) = what.split_at(1);
+        let what_capitalised = format!("{}{rest}", first.to_uppercase());
         let opening = match self {
             Self::BestEpoch => format!("Maximum {what} (the maximum over epochs of {column})"),
             Self::LastEpochs(n) => {
                 let epochs = if n == 1 { "epoch".to_string() } else { format!("{n} epochs") };
-                let (first, rest) = what.split_at(1);
                 format!(
-                    "{}{rest} over the last {epochs} (each run's mean of {column} over its last {epochs}, epochs \
-                     without one skipped)",
-                    first.to_uppercase()
+                    "{what_capitalised} over the last {epochs} (each run's mean of {column} over its last {epochs}, \
+                     epochs without one skipped)"
                 )
             }
+            Self::AtEpoch(n) => format!(
+                "{what_capitalised} at epoch {n} (each run's {column} at epoch {n}, runs without one there left out)"
+            ),
         };
         (opening, bold)
     }
@@ -67,7 +79,8 @@ impl RunStatistic {
 /// One algorithm on one task version.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Cell {
-    /// Each run's statistic: its maximum average test return, or its last epochs' mean.
+    /// Each run's statistic: its maximum average test return, its last epochs' mean, or its
+    /// value at one epoch.
     pub per_run: Vec<f64>,
     pub mean: f64,
     pub std: f64,
@@ -92,7 +105,7 @@ pub struct ResultTable {
     cells: BTreeMap<(String, String), Cell>,
     /// Every run's entry, in the table's order, then by run directory.
     pub entries: Vec<RunEntry>,
-    /// Runs left out because no epoch has a value in the column yet.
+    /// Runs left out because no epoch (or not the one asked for) has a value in the column.
     pub without_value: Vec<PathBuf>,
     /// The progress column each run's entry is made of.
     pub column: String,
@@ -106,11 +119,14 @@ impl ResultTable {
         let mut entries = Vec::new();
         let mut without_value = Vec::new();
         for run in runs {
-            let values = run.progress.column(column).ok_or_else(|| LabError::RunDir {
-                dir: run.dir.clone(),
-                message: format!("progress.txt has no {column} column"),
-            })?;
-            let values: Vec<f64> = values.into_iter().filter(|v| v.is_finite()).collect();
+            let column_of = |name: &str| {
+                run.progress.column(name).ok_or_else(|| LabError::RunDir {
+                    dir: run.dir.clone(),
+                    message: format!("progress.txt has no {name} column"),
+                })
+            };
+            let values: Vec<(f64, f64)> =
+                column_of(EPOCH)?.into_iter().zip(column_of(column)?).filter(|(_, v)| v.is_finite()).collect();
             match statistic.of(&values) {
                 Some(value) => entries.push(RunEntry {
                     dir: run.dir.clone(),
@@ -318,6 +334,27 @@ mod tests {
         assert_eq!(last.cell("Hopper/MDP", "TD3").unwrap().per_run, [1.5, 4.0]);
         assert!(last.markdown().starts_with("AverageTestDistance over the last epoch (each run's mean of"));
         assert!(last.csv().contains(",last_1_epochs_of_AverageTestDistance\n"), "{}", last.csv());
+    }
+
+    #[test]
+    fn a_table_at_one_epoch_takes_each_runs_value_there_and_leaves_out_runs_without_one() {
+        let runs = [
+            with_column(run("TD3", "Hopper/MDP", 0, &[100.0, 300.0, 50.0]), "ActSaturation", &[1.0, 0.5, 0.25]),
+            with_column(run("TD3", "Hopper/MDP", 1, &[200.0, 100.0]), "ActSaturation", &[0.75, f64::NAN]),
+            with_column(run("TD3", "Hopper/MDP", 2, &[200.0, 100.0]), "ActSaturation", &[0.5, 0.0]),
+            with_column(run("TD3", "Hopper/MDP", 3, &[200.0]), "ActSaturation", &[1.0]),
+        ];
+        let table = ResultTable::from_runs(&runs, "ActSaturation", RunStatistic::AtEpoch(2)).unwrap();
+        assert_eq!(table.cell("Hopper/MDP", "TD3").unwrap().per_run, [0.5, 0.0]);
+        let left_out = ["TD3-Hopper/MDP-1", "TD3-Hopper/MDP-3"].map(PathBuf::from);
+        assert_eq!(table.without_value, left_out, "a nan at epoch 2, and no epoch 2");
+        let caption = "ActSaturation at epoch 2 (each run's ActSaturation at epoch 2, runs without one there \
+                       left out), mean ± standard deviation over 2 seeds; the highest of each task version in bold.";
+        assert!(table.markdown().starts_with(caption), "{}", table.markdown());
+        assert!(table.per_run_csv().ends_with("TD3-Hopper/MDP-2,0,epoch_2_of_ActSaturation\n"));
+        let returns = ResultTable::from_runs(&runs, TEST_RETURN, RunStatistic::AtEpoch(1)).unwrap();
+        assert_eq!(returns.cell("Hopper/MDP", "TD3").unwrap().per_run, [100.0, 200.0, 200.0, 200.0]);
+        assert!(returns.csv().ends_with(",epoch_1\n"), "{}", returns.csv());
     }
 
     #[test]

@@ -155,8 +155,14 @@ pub struct TableArgs {
     /// test return are skipped.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
     pub last: Option<u32>,
+    /// Make each run's entry its value at epoch N (counted from 1, as progress.txt's Epoch
+    /// column): where runs stand at one point of training. Runs without a value there are
+    /// left out and named.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..), conflicts_with = "last")]
+    pub epoch: Option<u32>,
     /// The progress column the table is made of, e.g. TestDistance (for
-    /// AverageTestDistance): each run enters its maximum, or its last N epochs' mean.
+    /// AverageTestDistance): each run enters its maximum, its last N epochs' mean, or its
+    /// value at epoch N.
     #[arg(long, default_value = "AverageTestEpRet")]
     pub column: String,
 }

@@ -1,8 +1,8 @@
 //! `recall table DIRS... [--finished] [--csv PATH] [--per-run PATH] [--markdown PATH]
-//! [--last N] [--column NAME]`: the paper's table of maximum average test returns (mean ±
-//! std over seeds, best per task version in bold) from run directories, or of each run's
-//! last N epochs' mean, or of another progress column, and each run's entry on its own
-//! line. Prints Markdown unless told to write files. The maths is in `recall_lab::table`.
+//! [--last N | --epoch N] [--column NAME]`: the paper's table of maximum average test
+//! returns (mean ± std over seeds, best per task version in bold) from run directories, or
+//! of each run's last N epochs' mean or its value at epoch N, or of another progress column,
+//! and each run's entry on its own line. Prints Markdown unless told to write files. The maths is in `recall_lab::table`.
 
 use std::io::Write;
 
@@ -12,13 +12,17 @@ use crate::cli::TableArgs;
 
 pub fn run(args: TableArgs) -> anyhow::Result<()> {
     let (runs, column) = args.runs.read_with_column(&args.column)?;
-    let statistic = args.last.map_or(RunStatistic::BestEpoch, |n| RunStatistic::LastEpochs(n as usize));
+    let statistic = match (args.last, args.epoch) {
+        (Some(n), _) => RunStatistic::LastEpochs(n as usize),
+        (None, Some(n)) => RunStatistic::AtEpoch(n),
+        (None, None) => RunStatistic::BestEpoch,
+    };
     let table = ResultTable::from_runs(&runs, &column, statistic)?;
     for dir in &table.without_value {
-        eprintln!("left out {}: no epoch has a value in {column} yet", dir.display());
+        eprintln!("left out {}: {}", dir.display(), without_value(&column, args.epoch));
     }
     if table.tasks.is_empty() {
-        anyhow::bail!("none of the {} runs has a value in {column} yet", runs.len());
+        anyhow::bail!("none of the {} runs is in the table: {}", runs.len(), without_value(&column, args.epoch));
     }
     let files = [(&args.csv, table.csv()), (&args.per_run, table.per_run_csv()), (&args.markdown, table.markdown())];
     let mut wrote_any = false;
@@ -33,4 +37,12 @@ pub fn run(args: TableArgs) -> anyhow::Result<()> {
         write!(std::io::stdout().lock(), "{}", table.markdown())?;
     }
     Ok(())
+}
+
+/// Why a run has no entry: no value in the column yet, or none at the epoch asked for.
+fn without_value(column: &str, epoch: Option<u32>) -> String {
+    match epoch {
+        Some(n) => format!("no value in {column} at epoch {n}"),
+        None => format!("no epoch has a value in {column} yet"),
+    }
 }
