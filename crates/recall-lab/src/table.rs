@@ -42,6 +42,15 @@ impl RunStatistic {
         }
     }
 
+    /// Why a run has no entry in a table of `column`: no finite value there yet, or none at
+    /// the epoch asked for.
+    pub fn left_out_because(self, column: &str) -> String {
+        match self {
+            Self::AtEpoch(n) => format!("no value in {column} at epoch {n}"),
+            Self::BestEpoch | Self::LastEpochs(_) => format!("no epoch has a value in {column} yet"),
+        }
+    }
+
     /// The statistic's name in the CSV: `best_epoch` or `last_N_epochs`, with `_of_<column>`
     /// after it when the column is not the test return.
     fn csv_name(self, column: &str) -> String {

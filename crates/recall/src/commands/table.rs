@@ -2,7 +2,8 @@
 //! [--last N | --epoch N] [--column NAME]`: the paper's table of maximum average test
 //! returns (mean ± std over seeds, best per task version in bold) from run directories, or
 //! of each run's last N epochs' mean or its value at epoch N, or of another progress column,
-//! and each run's entry on its own line. Prints Markdown unless told to write files. The maths is in `recall_lab::table`.
+//! and each run's entry on its own line. Prints Markdown unless told to write files. The
+//! maths is in `recall_lab::table`.
 
 use std::io::Write;
 
@@ -19,10 +20,10 @@ pub fn run(args: TableArgs) -> anyhow::Result<()> {
     };
     let table = ResultTable::from_runs(&runs, &column, statistic)?;
     for dir in &table.without_value {
-        eprintln!("left out {}: {}", dir.display(), without_value(&column, args.epoch));
+        eprintln!("left out {}: {}", dir.display(), statistic.left_out_because(&column));
     }
     if table.tasks.is_empty() {
-        anyhow::bail!("none of the {} runs is in the table: {}", runs.len(), without_value(&column, args.epoch));
+        anyhow::bail!("none of the {} runs is in the table: {}", runs.len(), statistic.left_out_because(&column));
     }
     let files = [(&args.csv, table.csv()), (&args.per_run, table.per_run_csv()), (&args.markdown, table.markdown())];
     let mut wrote_any = false;
@@ -37,12 +38,4 @@ pub fn run(args: TableArgs) -> anyhow::Result<()> {
         write!(std::io::stdout().lock(), "{}", table.markdown())?;
     }
     Ok(())
-}
-
-/// Why a run has no entry: no value in the column yet, or none at the epoch asked for.
-fn without_value(column: &str, epoch: Option<u32>) -> String {
-    match epoch {
-        Some(n) => format!("no value in {column} at epoch {n}"),
-        None => format!("no epoch has a value in {column} yet"),
-    }
 }
