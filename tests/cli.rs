@@ -118,6 +118,24 @@ fn a_bad_config_key_is_named() {
 }
 
 #[test]
+fn a_config_error_is_one_line_that_names_the_file_and_gives_its_cause_once() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("bad.toml"), "[algo]\ngama = 0.9\n").unwrap();
+    let cases: [&[&str]; 3] =
+        [&["train", "missing.toml"], &["train", "bad.toml"], &["train", "--set", "task=Pendulum/POMDP-FLK(2)"]];
+    let causes = ["missing.toml: No such file or directory", "unknown field `gama`", "p = 2 is out of range"];
+    for (args, cause) in cases.into_iter().zip(causes) {
+        let out = recall(args, dir.path());
+        assert!(!out.status.success());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(err.matches(cause).count(), 1, "{args:?}: {err}");
+        let cause_end = cause.split(": ").last().unwrap();
+        assert_eq!(err.matches(cause_end).count(), 1, "{args:?} says why once: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
+    }
+}
+
+#[test]
 fn a_tiny_training_run_writes_its_run_directory() {
     let dir = tempfile::tempdir().unwrap();
     let args = [

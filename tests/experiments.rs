@@ -125,6 +125,8 @@ fn a_tiny_grid_runs_resumes_and_gives_a_table_plots_and_evaluations() {
         assert_eq!(row.matches('±').count(), 2, "{row}");
         assert_eq!(row.matches("**").count(), 2, "one best per task version: {row}");
     }
+    let error = failed(&recall(&["table", grid_arg, "--csv", "no-such-folder/table.csv"], dir));
+    assert!(error.contains("cannot write no-such-folder/table.csv: "), "the file is named: {error}");
     let csv = std::fs::read_to_string(dir.join("table.csv")).unwrap();
     let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|l| l.split(',').collect()).collect();
     let cells: Vec<(&str, &str, &str)> = rows.iter().map(|r| (r[0], r[1], r[2])).collect();
@@ -192,6 +194,11 @@ fn a_tiny_grid_runs_resumes_and_gives_a_table_plots_and_evaluations() {
     assert_eq!(over_seeds.len(), 4, "2 algorithms × 2 trained-on task versions: {stdout}");
     assert!(over_seeds.iter().all(|row| row[4] == "Pendulum/MDP" && row[6] == "2"), "2 runs each: {stdout}");
 
+    // A checkpoint outside its run directory has no config to rebuild the agent from.
+    std::fs::copy(grid.join(RUNS[1]).join("checkpoints/latest.safetensors"), dir.join("stray.safetensors")).unwrap();
+    let error = failed(&recall(&["eval", "stray.safetensors", "--task", "MDP"], dir));
+    assert!(error.contains("stray.safetensors is not in a run directory's checkpoints/ folder"), "{error}");
+
     // One checkpoint on a sensor model with another observation size cannot be evaluated.
     let checkpoint = grid.join(RUNS[1]).join("checkpoints/latest.safetensors");
     let error = failed(&recall(&["eval", checkpoint.to_str().unwrap(), "--task", "POMDP-RV"], dir));
@@ -215,6 +222,8 @@ fn a_tiny_grid_runs_resumes_and_gives_a_table_plots_and_evaluations() {
     }
     let error = failed(&recall(&["eval", grid_arg, "--stored", "--tasks", "MDP"], dir));
     assert!(error.contains("cannot be used with"), "{error}");
+    let error = failed(&recall(&["eval", grid_arg, "--stored", "--out", "table.md/stored"], dir));
+    assert!(error.contains("cannot create table.md: "), "the file in the way is named: {error}");
 }
 
 /// A run directory with a `config.json` and a progress table of (steps, test return) rows.

@@ -14,8 +14,8 @@ use serde::{Deserialize, Serialize};
 
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    #[error("cannot read config file {path}: {source}")]
-    Read { path: String, source: std::io::Error },
+    #[error("cannot read config file {path}: {reason}")]
+    Read { path: String, reason: std::io::Error },
     #[error("config {origin} is not valid TOML: {message}")]
     Syntax { origin: String, message: String },
     #[error("config {origin}, key `{key}`: {message}")]
@@ -283,7 +283,7 @@ impl RunConfig {
         let (origin, text) = match path {
             Some(path) => {
                 let text = std::fs::read_to_string(path)
-                    .map_err(|source| ConfigError::Read { path: path.display().to_string(), source })?;
+                    .map_err(|reason| ConfigError::Read { path: path.display().to_string(), reason })?;
                 (path.display().to_string(), text)
             }
             None => ("(defaults)".to_string(), String::new()),
@@ -299,9 +299,12 @@ impl RunConfig {
         for item in overrides {
             apply_override(&mut table, item)?;
         }
-        let config: Self = serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
-            ConfigError::Key { origin: origin.into(), key: e.path().to_string(), message: e.into_inner().to_string() }
-        })?;
+        let config: Self =
+            serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| ConfigError::Key {
+                origin: origin.into(),
+                key: e.path().to_string(),
+                message: e.into_inner().message().into(),
+            })?;
         config.validate().map_err(|(key, message)| ConfigError::Key {
             origin: origin.into(),
             key: key.into(),

@@ -90,8 +90,8 @@ pub enum RegistryError {
     BadParameter { task: String, key: String, expected: &'static str, got: String },
     #[error("malformed task name `{0}`; expected Task[(key=value, ...)][/SensorModel], e.g. Pendulum/POMDP-FLK(0.2)")]
     Malformed(String),
-    #[error("in task name `{name}`: {source}")]
-    Sensor { name: String, source: SensorError },
+    #[error("in task name `{name}`: {reason}")]
+    Sensor { name: String, reason: SensorError },
 }
 
 /// A task, its parameters and its sensor model: everything needed to build it.
@@ -165,7 +165,7 @@ impl FromStr for TaskId {
             }
         }
         let sensor = match sensor_part {
-            Some(s) => s.parse().map_err(|source| RegistryError::Sensor { name: text.into(), source })?,
+            Some(s) => s.parse().map_err(|reason| RegistryError::Sensor { name: text.into(), reason })?,
             None => SensorModel::default(),
         };
         Ok(Self { task: entry.name, max_steps, sensor })

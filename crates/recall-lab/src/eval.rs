@@ -86,7 +86,15 @@ impl TrainedAgent {
             (path.to_path_buf(), path.join(CHECKPOINT))
         };
         let problem = |message: String| LabError::Eval { dir: dir.clone(), message };
-        let config = RunConfig::load(Some(&dir.join("config.toml")), &[])?;
+        let config_path = dir.join("config.toml");
+        if path.is_file() && !config_path.is_file() {
+            return Err(problem(format!(
+                "{} is not in a run directory's checkpoints/ folder: there is no {}",
+                path.display(),
+                config_path.display()
+            )));
+        }
+        let config = RunConfig::load(Some(&config_path), &[])?;
         if !checkpoint.is_file() {
             return Err(problem(format!("no checkpoint at {}", checkpoint.display())));
         }

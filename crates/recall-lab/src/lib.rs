@@ -27,10 +27,10 @@ pub mod table;
 /// Everything that can go wrong in this crate; each message names the file, key or run.
 #[derive(Debug, thiserror::Error)]
 pub enum LabError {
-    #[error("cannot read {}: {source}", path.display())]
-    Read { path: PathBuf, source: std::io::Error },
-    #[error("cannot write {}: {source}", path.display())]
-    Write { path: PathBuf, source: std::io::Error },
+    #[error("cannot read {}: {reason}", path.display())]
+    Read { path: PathBuf, reason: std::io::Error },
+    #[error("cannot write {}: {reason}", path.display())]
+    Write { path: PathBuf, reason: std::io::Error },
     #[error("grid file {}: {message}", path.display())]
     Grid { path: PathBuf, message: String },
     #[error("run directory {}: {message}", dir.display())]
@@ -50,12 +50,12 @@ pub enum LabError {
 
 /// Writes a file, naming it in the error.
 pub(crate) fn write_file(path: &std::path::Path, contents: impl AsRef<[u8]>) -> Result<(), LabError> {
-    std::fs::write(path, contents).map_err(|source| LabError::Write { path: path.to_path_buf(), source })
+    std::fs::write(path, contents).map_err(|reason| LabError::Write { path: path.to_path_buf(), reason })
 }
 
 /// Reads a file to a string, naming it in the error.
 pub(crate) fn read_file(path: &std::path::Path) -> Result<String, LabError> {
-    std::fs::read_to_string(path).map_err(|source| LabError::Read { path: path.to_path_buf(), source })
+    std::fs::read_to_string(path).map_err(|reason| LabError::Read { path: path.to_path_buf(), reason })
 }
 
 /// Mean and standard deviation of a series, the standard deviation being the population

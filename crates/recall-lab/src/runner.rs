@@ -109,7 +109,7 @@ fn dynamics_difference(
 ) -> Result<Option<String>, LabError> {
     let problem = |message: String| LabError::RunDir { dir: dir.to_path_buf(), message };
     let path = dir.join("config.json");
-    let text = std::fs::read_to_string(&path).map_err(|source| LabError::Read { path: path.clone(), source })?;
+    let text = std::fs::read_to_string(&path).map_err(|reason| LabError::Read { path: path.clone(), reason })?;
     let recorded: serde_json::Value = serde_json::from_str(&text).map_err(|e| problem(format!("config.json: {e}")))?;
     let Some(recorded) = recorded.get("task_signature") else { return Ok(None) };
     let recorded: Vec<f64> =

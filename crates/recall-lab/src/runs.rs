@@ -125,9 +125,9 @@ fn collect_run_dirs(dir: &Path, marker: &str, found: &mut Vec<PathBuf>) -> Resul
         found.push(dir.to_path_buf());
         return Ok(());
     }
-    let entries = std::fs::read_dir(dir).map_err(|source| LabError::Read { path: dir.to_path_buf(), source })?;
+    let entries = std::fs::read_dir(dir).map_err(|reason| LabError::Read { path: dir.to_path_buf(), reason })?;
     for entry in entries {
-        let path = entry.map_err(|source| LabError::Read { path: dir.to_path_buf(), source })?.path();
+        let path = entry.map_err(|reason| LabError::Read { path: dir.to_path_buf(), reason })?.path();
         if path.is_dir() {
             collect_run_dirs(&path, marker, found)?;
         }

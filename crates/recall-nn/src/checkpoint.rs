@@ -84,7 +84,7 @@ impl Checkpoint {
 
     /// Writes the file (through a temporary sibling, renamed into place).
     pub fn save(&self, path: &Path) -> Result<(), NnError> {
-        let io = |source| NnError::Io { path: path.display().to_string(), source };
+        let io = |reason| NnError::Io { path: path.display().to_string(), reason };
         let bytes = self.to_bytes()?;
         let mut tmp = path.as_os_str().to_owned();
         tmp.push(".tmp");
@@ -94,7 +94,7 @@ impl Checkpoint {
 
     /// Reads a file written by [`Checkpoint::save`].
     pub fn load(path: &Path) -> Result<Self, NnError> {
-        let bytes = std::fs::read(path).map_err(|source| NnError::Io { path: path.display().to_string(), source })?;
+        let bytes = std::fs::read(path).map_err(|reason| NnError::Io { path: path.display().to_string(), reason })?;
         Self::from_bytes(&bytes)
     }
 

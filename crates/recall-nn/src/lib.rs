@@ -82,9 +82,17 @@ pub enum NnError {
     #[error("checkpoint metadata `{key}` = `{value}` is not valid")]
     BadMeta { key: String, value: String },
     #[error("not a safetensors file: {0}")]
-    Safetensors(#[from] safetensors::SafeTensorError),
-    #[error("cannot access {path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Safetensors(safetensors::SafeTensorError),
+    #[error("cannot access {path}: {reason}")]
+    Io { path: String, reason: std::io::Error },
+}
+
+// Written out rather than `#[from]`, which would also make the wrapped error the `source`:
+// the message already holds it, and `recall`'s `{:#}` would print it twice.
+impl From<safetensors::SafeTensorError> for NnError {
+    fn from(e: safetensors::SafeTensorError) -> Self {
+        Self::Safetensors(e)
+    }
 }
 
 #[cfg(test)]

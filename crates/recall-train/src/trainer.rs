@@ -29,9 +29,23 @@ pub enum TrainError {
     #[error(transparent)]
     Env(#[from] EnvError),
     #[error("replay: {0}")]
-    Store(#[from] StoreError),
+    Store(StoreError),
     #[error("writing the run directory: {0}")]
-    Io(#[from] std::io::Error),
+    Io(std::io::Error),
+}
+
+// Written out rather than `#[from]`, which would also make the wrapped error the
+// `source`: the message already holds it, and `recall`'s `{:#}` would print it twice.
+impl From<StoreError> for TrainError {
+    fn from(e: StoreError) -> Self {
+        Self::Store(e)
+    }
+}
+
+impl From<std::io::Error> for TrainError {
+    fn from(e: std::io::Error) -> Self {
+        Self::Io(e)
+    }
 }
 
 impl From<RolloutError> for TrainError {

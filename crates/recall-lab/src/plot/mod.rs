@@ -89,7 +89,7 @@ fn register_font() {
 /// Draws `figure` into `<prefix>.png` and `<prefix>.svg` and returns the two paths.
 pub(crate) fn save(figure: &impl Figure, prefix: &Path) -> Result<Vec<PathBuf>, LabError> {
     if let Some(parent) = prefix.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).map_err(|source| LabError::Write { path: parent.to_path_buf(), source })?;
+        std::fs::create_dir_all(parent).map_err(|reason| LabError::Write { path: parent.to_path_buf(), reason })?;
     }
     let header = figure.header();
     let columns = figure.panel_count().clamp(1, PANEL_COLUMNS);

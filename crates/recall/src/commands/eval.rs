@@ -11,6 +11,7 @@
 use std::io::Write;
 use std::path::Path;
 
+use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use recall_env::TaskId;
 use recall_lab::eval::{
@@ -114,10 +115,10 @@ fn write_outputs(evaluations: &[Evaluation], prefix: &Path) -> anyhow::Result<()
         std::path::PathBuf::from(name)
     };
     if let Some(parent) = prefix.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent)?;
+        std::fs::create_dir_all(parent).with_context(|| format!("cannot create {}", parent.display()))?;
     }
     let csv = with_suffix(".csv");
-    std::fs::write(&csv, evaluations_csv(evaluations))?;
+    std::fs::write(&csv, evaluations_csv(evaluations)).with_context(|| format!("cannot write {}", csv.display()))?;
     let mut written = vec![csv];
     let summaries = summarize(evaluations);
     match CrossEvaluation::new(&summaries) {

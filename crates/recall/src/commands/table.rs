@@ -7,6 +7,7 @@
 
 use std::io::Write;
 
+use anyhow::Context;
 use recall_lab::table::{ResultTable, RunStatistic};
 
 use crate::cli::TableArgs;
@@ -29,7 +30,7 @@ pub fn run(args: TableArgs) -> anyhow::Result<()> {
     let mut wrote_any = false;
     for (path, text) in files {
         if let Some(path) = path {
-            std::fs::write(path, text)?;
+            std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?;
             eprintln!("wrote {}", path.display());
             wrote_any = true;
         }
