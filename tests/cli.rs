@@ -136,6 +136,16 @@ fn a_config_error_is_one_line_that_names_the_file_and_gives_its_cause_once() {
 }
 
 #[test]
+fn a_malformed_listen_endpoint_is_refused_before_the_run_directory_is_made() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = recall(&["train", "--listen", "7447", "--runs-dir", "runs"], dir.path());
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--listen `7447` is not a Zenoh endpoint") && !err.contains("listening on"), "{err}");
+    assert!(!dir.path().join("runs").exists(), "nothing was written");
+}
+
+#[test]
 fn a_tiny_training_run_writes_its_run_directory() {
     let dir = tempfile::tempdir().unwrap();
     let args = [

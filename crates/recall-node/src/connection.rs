@@ -64,6 +64,8 @@ impl Connection {
                 .insert_json5(key, &value)
                 .map_err(|e| anyhow::anyhow!("{flag}: Zenoh refused `{key}` = {value}: {e}"))
         };
+        check_endpoints("--connect", &self.connect)?;
+        check_endpoints("--listen", &self.listen)?;
         let mode = self.mode.unwrap_or(default_mode);
         insert(&mut config, "mode", format!("\"{}\"", mode.as_str()), "--mode")?;
         insert(&mut config, "connect/endpoints", serde_json::to_string(&self.connect)?, "--connect")?;
@@ -86,6 +88,18 @@ impl Connection {
         let config = self.zenoh_config(default_mode)?;
         zenoh::open(config).wait().map_err(|e| anyhow::anyhow!("opening the Zenoh session: {e}"))
     }
+}
+
+/// Checks endpoints before Zenoh does, whose own refusal is a debug dump with source paths.
+fn check_endpoints(flag: &str, endpoints: &[String]) -> anyhow::Result<()> {
+    for endpoint in endpoints {
+        if endpoint.parse::<zenoh::config::EndPoint>().is_err() {
+            bail!(
+                "{flag} `{endpoint}` is not a Zenoh endpoint: it must look like PROTOCOL/ADDRESS, e.g. tcp/127.0.0.1:7447"
+            );
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -113,5 +127,21 @@ mod tests {
         assert!(error.contains("--cfg `no-colon`"), "{error}");
         let connection = Connection { cfg: vec!["nonsense/key:1".into()], ..Connection::default() };
         assert!(connection.zenoh_config(Mode::Peer).unwrap_err().to_string().contains("--cfg"));
+    }
+
+    #[test]
+    fn a_malformed_endpoint_is_named_with_its_flag_and_the_form_it_needs() {
+        for (connect, listen, flag) in
+            [(vec!["127.0.0.1:7447"], vec![], "--connect"), (vec![], vec!["tcp"], "--listen")]
+        {
+            let connection = Connection {
+                connect: connect.iter().map(|s| s.to_string()).collect(),
+                listen: listen.iter().map(|s| s.to_string()).collect(),
+                ..Connection::default()
+            };
+            let error = connection.zenoh_config(Mode::Peer).unwrap_err().to_string();
+            assert!(error.starts_with(&format!("{flag} `")), "{error}");
+            assert!(error.contains("PROTOCOL/ADDRESS") && !error.contains(".rs:"), "{error}");
+        }
     }
 }
