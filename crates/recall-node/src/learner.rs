@@ -242,6 +242,7 @@ fn prefetch(context: &RunContext, rejections: &Rejections, batches: &SyncSender<
     let config = &context.config;
     let (batch_size, history_length) = (config.algo.batch_size as u32, config.algo.history_length_used() as u32);
     let mut backoff = Duration::from_millis(1);
+    let mut said_waiting = false;
     while !context.stop.is_stopped() {
         let request = SampleRequest { batch_size, history_length, drawn };
         let replies = match context.request_sample(&request) {
@@ -278,8 +279,14 @@ fn prefetch(context: &RunContext, rejections: &Rejections, batches: &SyncSender<
             }
         }
         if !answered {
-            // No replay server (yet): do not spin.
+            // No replay server (yet): say so once, and do not spin.
+            if !said_waiting {
+                info!("waiting for a replay server");
+            }
+            said_waiting = true;
             context.wait(Duration::from_millis(100));
+        } else {
+            said_waiting = false;
         }
     }
 }
