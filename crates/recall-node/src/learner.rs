@@ -283,11 +283,9 @@ fn prefetch(context: &RunContext, rejections: &Rejections, batches: &SyncSender<
             if !said_waiting {
                 info!("waiting for a replay server");
             }
-            said_waiting = true;
             context.wait(Duration::from_millis(100));
-        } else {
-            said_waiting = false;
         }
+        said_waiting = !answered;
     }
 }
 
