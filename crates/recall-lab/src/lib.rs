@@ -49,7 +49,7 @@ pub enum LabError {
 }
 
 /// Writes a file, naming it in the error.
-pub(crate) fn write_file(path: &std::path::Path, contents: impl AsRef<[u8]>) -> Result<(), LabError> {
+pub fn write_file(path: &std::path::Path, contents: impl AsRef<[u8]>) -> Result<(), LabError> {
     std::fs::write(path, contents).map_err(|reason| LabError::Write { path: path.to_path_buf(), reason })
 }
 

@@ -64,8 +64,7 @@ impl Connection {
                 .insert_json5(key, &value)
                 .map_err(|e| anyhow::anyhow!("{flag}: Zenoh refused `{key}` = {value}: {e}"))
         };
-        check_endpoints("--connect", &self.connect)?;
-        check_endpoints("--listen", &self.listen)?;
+        self.check_endpoints()?;
         let mode = self.mode.unwrap_or(default_mode);
         insert(&mut config, "mode", format!("\"{}\"", mode.as_str()), "--mode")?;
         insert(&mut config, "connect/endpoints", serde_json::to_string(&self.connect)?, "--connect")?;
@@ -83,23 +82,24 @@ impl Connection {
         Ok(config)
     }
 
+    /// Checks every `--connect` and `--listen` endpoint before Zenoh does, whose own
+    /// refusal is a debug dump with source paths.
+    pub fn check_endpoints(&self) -> anyhow::Result<()> {
+        for (flag, endpoints) in [("--connect", &self.connect), ("--listen", &self.listen)] {
+            if let Some(bad) = endpoints.iter().find(|e| e.parse::<zenoh::config::EndPoint>().is_err()) {
+                bail!(
+                    "{flag} `{bad}` is not a Zenoh endpoint: it must look like PROTOCOL/ADDRESS, e.g. tcp/127.0.0.1:7447"
+                );
+            }
+        }
+        Ok(())
+    }
+
     pub fn open(&self, default_mode: Mode) -> anyhow::Result<zenoh::Session> {
         use zenoh::Wait;
         let config = self.zenoh_config(default_mode)?;
         zenoh::open(config).wait().map_err(|e| anyhow::anyhow!("opening the Zenoh session: {e}"))
     }
-}
-
-/// Checks endpoints before Zenoh does, whose own refusal is a debug dump with source paths.
-fn check_endpoints(flag: &str, endpoints: &[String]) -> anyhow::Result<()> {
-    for endpoint in endpoints {
-        if endpoint.parse::<zenoh::config::EndPoint>().is_err() {
-            bail!(
-                "{flag} `{endpoint}` is not a Zenoh endpoint: it must look like PROTOCOL/ADDRESS, e.g. tcp/127.0.0.1:7447"
-            );
-        }
-    }
-    Ok(())
 }
 
 #[cfg(test)]

@@ -118,7 +118,7 @@ fn write_outputs(evaluations: &[Evaluation], prefix: &Path) -> anyhow::Result<()
         std::fs::create_dir_all(parent).with_context(|| format!("cannot create {}", parent.display()))?;
     }
     let csv = with_suffix(".csv");
-    std::fs::write(&csv, evaluations_csv(evaluations)).with_context(|| format!("cannot write {}", csv.display()))?;
+    recall_lab::write_file(&csv, evaluations_csv(evaluations))?;
     let mut written = vec![csv];
     let summaries = summarize(evaluations);
     match CrossEvaluation::new(&summaries) {

@@ -7,7 +7,6 @@
 
 use std::io::Write;
 
-use anyhow::Context;
 use recall_lab::table::{ResultTable, RunStatistic};
 
 use crate::cli::TableArgs;
@@ -30,7 +29,7 @@ pub fn run(args: TableArgs) -> anyhow::Result<()> {
     let mut wrote_any = false;
     for (path, text) in files {
         if let Some(path) = path {
-            std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?;
+            recall_lab::write_file(path, text)?;
             eprintln!("wrote {}", path.display());
             wrote_any = true;
         }

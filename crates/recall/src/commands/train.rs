@@ -9,7 +9,7 @@ use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use recall_config::RunConfig;
 use recall_node::all_in_one::{self, Embedded};
-use recall_node::{Connection, Mode, StopSignal};
+use recall_node::{Connection, StopSignal};
 use recall_train::{EpochRecord, Observer, Progress, RunDir};
 
 use crate::cli::TrainArgs;
@@ -24,7 +24,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         None => RunConfig::from_toml("configs/default.toml (built in)", DEFAULT_CONFIG, &args.overrides)?,
     };
     // A bad `--listen` is refused before the run directory is made.
-    Connection::embedded(args.listen.clone()).zenoh_config(Mode::Peer)?;
+    Connection::embedded(args.listen.clone()).check_endpoints()?;
     let name = args.run_name.clone().unwrap_or_else(|| default_run_name(&config));
     let path = args.runs_dir.join(&name);
     let run_dir =
