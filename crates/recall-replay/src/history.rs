@@ -2,9 +2,10 @@
 //! policy sees `h_t^l` at step `t` exactly as the learner will see it when it samples that step
 //! from the [`EpisodeStore`](crate::EpisodeStore).
 //!
-//! At `t = 0` the history is empty (length 0, all zeros), as in training (PAPER.md, "Where Recall
-//! deliberately differs"). [`History::write_into`] writes the layout of one [`Batch`](crate::Batch)
-//! row: `L = max(l, 1)` steps, oldest first, zero-padded on the right.
+//! At `t = 0` the history is empty (length 0, all zeros), as in training (docs/paper.md, "Where
+//! Recall deliberately differs from the reference code"). [`History::write_into`] writes the
+//! layout of one [`Batch`](crate::Batch) row: `L = max(l, 1)` steps, oldest first, zero-padded
+//! on the right.
 
 use thiserror::Error;
 

@@ -6,9 +6,10 @@
 //! step within the episode and the slot of the step before it; a history is a walk along those
 //! `prev` links. A link counts only while the slot it points to still holds the same uid at
 //! step `t - 1`: once the ring has overwritten that slot the window is cut there, so a sampled
-//! window never reads across the write position (PAPER.md, "Where Recall deliberately
-//! differs"). Each episode has its own chain, so a window never crosses an episode boundary,
-//! whether the episode ended in a true terminal or at a time limit.
+//! window never reads across the write position (docs/paper.md, "Where Recall
+//! deliberately differs from the reference code"). Each episode has its own chain, so a
+//! window never crosses an episode boundary, whether the episode ended in a true terminal
+//! or at a time limit.
 //!
 //! Slots are numbered in insertion order: the `n`-th accepted insert (counting from 0) goes to
 //! slot `n % capacity`, overwriting whatever was there.

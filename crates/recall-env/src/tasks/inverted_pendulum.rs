@@ -20,7 +20,7 @@ pub const MAX_EPISODE_STEPS: usize = 1000;
 pub const CONTROL_DT: f32 = 0.0165;
 /// Solver iterations (rapier's sub-steps) per physics step: with the bodies' velocities
 /// read after the step, one keeps the energy error nearest PyBullet's own (within 30%;
-/// `benches/physics_reference.rs`, docs/results.md).
+/// `benches/physics_reference.rs`, docs/benchmarks.md).
 pub const SOLVER_ITERATIONS: usize = 1;
 /// Newtons per unit action (PyBullet's `set_motor_torque(100 * a)` on the slider).
 pub const FORCE: f32 = 100.0;
