@@ -197,3 +197,48 @@ fn a_tiny_training_run_writes_its_run_directory() {
     );
     assert!(run.join("config.toml").exists() && run.join("checkpoints/latest.safetensors").exists());
 }
+
+/// Kills the child when the test ends, passed or failed.
+struct Killed(std::process::Child);
+
+impl Drop for Killed {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+#[test]
+fn health_says_yes_or_no_in_its_exit_status_and_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let answer = |args: &[&str]| {
+        let mut all = vec!["health"];
+        all.extend_from_slice(args);
+        all.extend(["--connect", &endpoint, "--timeout", "2"]);
+        let output = recall(&all, dir.path());
+        (output.status.code(), String::from_utf8_lossy(&output.stderr).trim().to_string())
+    };
+    let (code, said) = answer(&["--role", "router"]);
+    assert_eq!(code, Some(1), "no router is up yet: {said}");
+    assert_eq!(said, format!("error: no router at {endpoint} took a session"), "one line, no Zenoh dump");
+
+    let _router = Killed(
+        Command::new(env!("CARGO_BIN_EXE_recall"))
+            .args(["router", "--listen", &endpoint])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    while answer(&["--role", "router"]).0 != Some(0) {
+        assert!(std::time::Instant::now() < deadline, "the router never answered");
+    }
+    let (code, said) = answer(&["--role", "learner", "--run", "r1"]);
+    assert_eq!(code, Some(1), "{said}");
+    assert_eq!(said, "error: no learner is up: nothing holds recall/r1/alive/learner/*");
+    let (code, said) = answer(&["--role", "actor"]);
+    assert_eq!((code, said.as_str()), (Some(1), "error: --role actor needs --run NAME"));
+}

@@ -3,7 +3,7 @@
 //! while `recall watch` and a Python client that no Recall code helps read the metrics.
 //! Mid-run one actor is killed with SIGKILL, garbage is published on two topics, and the
 //! env server is killed while a second one takes over. Another run kills its learner late
-//! and resumes it from its checkpoint.
+//! and resumes it from its checkpoint. The README's commands are run as written.
 
 use std::fs::File;
 use std::io::{BufRead, BufReader};
@@ -49,6 +49,7 @@ impl Process {
         let (stdout, stderr) = (dir.join(format!("{name}.out")), dir.join(format!("{name}.err")));
         let child = Command::new(program)
             .args(args)
+            .current_dir(dir)
             .env("RUST_LOG", "recall=info,recall_node=info,warn")
             .stdin(Stdio::null())
             .stdout(File::create(&stdout).unwrap())
@@ -208,7 +209,7 @@ fn separate_processes_train_and_survive_a_killed_actor_and_garbage() {
         &[script.display().to_string(), endpoint.clone(), run.into(), "240".into()],
     );
     let runs = dir.join("runs").display().to_string();
-    let mut env = Process::recall(dir, "env", &role("env serve", &["--instances", "2"]));
+    let mut env = Process::recall(dir, "env", &role("env serve", &["--id", "env0", "--instances", "2"]));
     let mut replay = Process::recall(dir, "replay", &role("replay", &[]));
     let mut learner = Process::recall(dir, "learner", &role("learner", &["--runs-dir", &runs]));
     let mut evaluator = Process::recall(dir, "evaluator", &role("evaluator", &[]));
@@ -329,7 +330,7 @@ fn logged_number(process: &Process, line: &str, key: &str) -> Option<u64> {
 }
 
 /// The learner is killed once 80% of the budget is stored, a whole epoch after its last
-/// checkpoint, and restarted with `--resume`. The batches it drew after that checkpoint
+/// checkpoint, and restarted with the same command (it resumes by itself). The batches it drew after that checkpoint
 /// (about 600) are far more than the 50 the rate limiter lets a learner run ahead, so the
 /// resumed learner must be owed them again: it finishes every update the budget owes and
 /// the last epoch is tested. (When the replay server counted the batches it had handed
@@ -406,7 +407,7 @@ fn a_restarted_learner_resumes_from_its_checkpoint() {
     learner.child.wait().unwrap();
     let drawn_before = field(newest(&metrics(&watch), "learner", "learner0"), "updates");
     let killed_at = metrics(&watch).len();
-    let mut learner = Process::recall(dir, "learner2", &role("learner", &["--runs-dir", &runs_arg, "--resume"]));
+    let mut learner = Process::recall(dir, "learner2", &role("learner", &["--runs-dir", &runs_arg]));
     everyone.push(learner.logs());
     let mut resumed = 0;
     wait_for("the restarted learner loads the checkpoint and reports", Duration::from_secs(60), &everyone, || {
@@ -486,4 +487,75 @@ fn all_in_one_listens_for_outside_watchers() {
     let printed = std::fs::read_to_string(&watch.stdout).unwrap();
     assert!(printed.lines().any(|l| l.starts_with("evaluator/evaluator0 test")), "{printed}");
     assert!(printed.lines().any(|l| l.starts_with("recorder/recorder0 finished")), "{printed}");
+}
+
+/// The commands of the README's "Distributed runs over Zenoh" block, each split into its
+/// words (they hold no quotes).
+fn readme_distributed_commands() -> Vec<Vec<String>> {
+    let readme = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../README.md")).unwrap();
+    let section = readme.split("### Distributed runs over Zenoh").nth(1).expect("the README's distributed section");
+    let block = section.split("```sh").nth(1).and_then(|b| b.split("```").next()).expect("its first sh block");
+    block
+        .lines()
+        .filter(|l| l.starts_with("recall "))
+        .map(|l| l.split_whitespace().map(String::from).collect())
+        .collect()
+}
+
+/// The README's commands, as a user copies them (two actors from the same actor line),
+/// in a directory holding the config they name; only the port changes, and a shorter
+/// budget and smaller networks are appended so the run takes a minute.
+#[test]
+fn the_readme_distributed_commands_train_as_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path();
+    std::fs::create_dir(dir.join("configs")).unwrap();
+    let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/distributed.toml");
+    std::fs::copy(config, dir.join("configs/distributed.toml")).unwrap();
+    let port = free_port().to_string();
+    let shorter = [
+        "train.total_steps=3000",
+        "train.start_steps=500",
+        "train.update_after=500",
+        "train.steps_per_epoch=1000",
+        "train.test_episodes=1",
+        "replay.samples_per_insert=0.25",
+        "network.memory_pre=[16]",
+        "network.memory_size=16",
+        "network.current=[16]",
+        "network.integrate=[16]",
+    ];
+    let commands = readme_distributed_commands();
+    let roles: Vec<&str> = commands.iter().map(|c| c[1].as_str()).collect();
+    assert_eq!(roles, ["router", "env", "replay", "learner", "evaluator", "actor"], "{commands:?}");
+    let as_run = |words: &[String]| -> Vec<String> {
+        let mut args: Vec<String> = words[1..].iter().map(|w| w.replace("7447", &port)).collect();
+        if words[1] != "router" {
+            args.extend(shorter.iter().flat_map(|set| ["--set".to_string(), set.to_string()]));
+        }
+        args
+    };
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let _router = Process::recall(dir, "router", &as_run(&commands[0]));
+    std::thread::sleep(Duration::from_millis(500));
+    let watch =
+        Process::recall(dir, "watch", &["watch", "--run", "r1", "--json", "--connect", &endpoint].map(String::from));
+    let mut roles: Vec<Process> = commands[1..]
+        .iter()
+        .chain(std::iter::once(&commands[5]))
+        .enumerate()
+        .map(|(i, words)| Process::recall(dir, &format!("{}{i}", words[1]), &as_run(words)))
+        .collect();
+    let learner = roles.iter().position(|p| p.name.starts_with("learner")).unwrap();
+    let mut learner = roles.remove(learner);
+    learner.finishes(Duration::from_secs(300));
+    for process in &mut roles {
+        process.finishes(Duration::from_secs(30));
+    }
+    let progress = std::fs::read_to_string(dir.join("runs/r1/progress.txt")).unwrap();
+    assert_eq!(progress.lines().count(), 1 + 3, "a header and one row per epoch:\n{progress}");
+    let all = metrics(&watch);
+    let replay = all.iter().rev().find(|m| m["kind"] == "replay").expect("the replay server reported");
+    let actors = replay["stored_by_actor"].as_object().unwrap();
+    assert_eq!(actors.len(), 2, "both actors named themselves apart and were stored: {replay}");
 }

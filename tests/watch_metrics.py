@@ -2,8 +2,9 @@
 
     python watch_metrics.py tcp/127.0.0.1:7447 <run> <seconds>
 
-Prints one JSON object: how many metrics of each kind arrived, and the mean test return
-of the last `test` metric. Stops early when the learner reports `finished`.
+Prints one JSON object: how many metrics of each kind arrived, the kinds each role sent,
+and the mean test return of the last `test` metric. Stops early when the run's recorder
+reports that the run is over (`finished` with `over`).
 """
 
 import json
@@ -19,6 +20,7 @@ def main() -> None:
     config.insert_json5("mode", '"client"')
     config.insert_json5("connect/endpoints", json.dumps([endpoint]))
     kinds: dict[str, int] = {}
+    roles: dict[str, set[str]] = {}
     last_test = None
     with zenoh.open(config) as session:
         subscriber = session.declare_subscriber(f"recall/{run}/metrics/**")
@@ -33,9 +35,14 @@ def main() -> None:
             kinds[metric["kind"]] = kinds.get(metric["kind"], 0) + 1
             if metric["kind"] == "test":
                 last_test = sum(metric["returns"]) / len(metric["returns"])
-            if metric["kind"] == "finished":
+            roles.setdefault(metric["role"], set()).add(metric["kind"])
+            if metric["kind"] == "finished" and metric.get("over", True):
                 break
-    print(json.dumps({"kinds": kinds, "last_test_return": last_test}))
+    print(json.dumps({
+        "kinds": kinds,
+        "roles": {role: sorted(seen) for role, seen in roles.items()},
+        "last_test_return": last_test,
+    }))
 
 
 if __name__ == "__main__":

@@ -1,5 +1,5 @@
 //! Run configuration. A run is described by a TOML file whose every key has the
-//! paper's value as its default (PAPER.md, "Hyperparameters"), so a config file only
+//! paper's value as its default (docs/paper.md, "Hyperparameters"), so a config file only
 //! says how a run differs: `configs/algos/td3.toml` is a few lines.
 //!
 //! Loading is strict: an unknown key, a wrong type or an impossible value is an error

@@ -2,10 +2,12 @@
 //! acts with the newest parameters it holds (uniform random during its start steps,
 //! with exploration noise after), and ships transitions to the replay server in chunks.
 //!
-//! It never waits for the learner under the async schedule (without parameters yet it
-//! keeps acting uniformly at random); under the sync schedule it
-//! waits for the parameters of every block of updates, which makes a one-actor run draw
-//! exactly what the single-process trainer draws. An environment that stops answering
+//! It never waits for the learner under the async schedule: it acts uniformly at random
+//! until it holds parameters with the updates the run's first `start_steps` steps owe
+//! (however many actors share those steps), then explores with them. Under the sync
+//! schedule it acts uniformly for its first `start_steps` steps and waits for the
+//! parameters of every block of updates, which makes a one-actor run draw exactly what
+//! the single-process trainer draws. An environment that stops answering
 //! ends the episode as truncated (never terminal); the actor claims another instance.
 
 use std::sync::Arc;
@@ -38,8 +40,9 @@ struct Held {
     policy: Policy,
 }
 
-pub fn run(context: &RunContext, index: u64) -> anyhow::Result<()> {
-    let id = format!("actor{index}");
+/// Runs the actor `id`, whose random streams derive from `index`.
+pub fn run(context: &RunContext, id: &str, index: u64) -> anyhow::Result<()> {
+    let id = id.to_string();
     let session = &context.session;
     let _alive = session
         .liveliness()
@@ -71,6 +74,8 @@ struct Worker<'a> {
     id: String,
     seeds: Seeds,
     acting_rng: rand_chacha::ChaCha8Rng,
+    /// Sync: this actor's uniform steps. Async: the updates the parameters must include
+    /// before the actor explores with them (what the run's start steps owe).
     start_steps: u64,
     limiter: RateLimiter,
     params: ParamsFeed,
@@ -99,12 +104,16 @@ impl<'a> Worker<'a> {
         let seeds = Seeds::new(config.seed).worker(index);
         let rejections = Arc::new(Rejections::default());
         let params = ParamsFeed::subscribe(context, rejections.clone())?;
-        let start_steps = config.train.start_steps.div_ceil(config.node.actors) as u64;
+        let limiter = RateLimiter::new(config);
+        let start_steps = match config.train.schedule {
+            Schedule::Sync => config.train.start_steps as u64,
+            Schedule::Async => limiter.due(config.train.start_steps as u64),
+        };
         Ok(Self {
             acting_rng: seeds.rng(Stream::Acting),
             seeds,
             start_steps,
-            limiter: RateLimiter::new(config),
+            limiter,
             params,
             held: None,
             metrics: MetricsOut::new(context, Role::Actor, &id),
@@ -164,10 +173,14 @@ impl<'a> Worker<'a> {
                 return Ok(Err(Interrupted::Stopped));
             }
             self.take_new_params(spec);
-            let explore = self.steps >= self.start_steps;
+            let sync = self.context.config.train.schedule == Schedule::Sync;
+            let explore = if sync {
+                self.steps >= self.start_steps
+            } else {
+                self.held.as_ref().is_some_and(|h| h.updates >= self.start_steps)
+            };
             // Sync: the sequential algorithm acts with the initial parameters, so wait for
             // them. Async: no learner yet is no reason to stop acting.
-            let sync = self.context.config.train.schedule == Schedule::Sync;
             if explore && sync && self.held.is_none() && !self.wait_for_updates(0, spec) {
                 return Ok(Err(Interrupted::Stopped));
             }

@@ -49,7 +49,8 @@ pub fn train(
         ];
         wait_until_alive(c, &[Role::Env, Role::Replay, Role::Learner, Role::Evaluator]);
         for index in 0..actors {
-            roles.push(spawn(scope, c, format!("actor{index}"), move || actor::run(c, index)));
+            let id = format!("actor{index}");
+            roles.push(spawn(scope, c, id.clone(), move || actor::run(c, &id, index)));
         }
         let records = recorder::record(c, run_dir.as_mut(), FirstEpoch::One, observer, &done);
         let _ = c.broadcast_stop("the run is over");

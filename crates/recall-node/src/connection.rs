@@ -25,7 +25,8 @@ impl Mode {
 /// How a process joins the Zenoh network.
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct Connection {
-    /// Zenoh mode (default: peer; `recall router` is a router).
+    /// Zenoh mode (default: client of the router when `--connect` is given, peer
+    /// otherwise; `recall router` is a router).
     #[arg(long, value_enum)]
     pub mode: Option<Mode>,
     /// Endpoint to connect to, e.g. `tcp/127.0.0.1:7447`; may be repeated.
@@ -52,6 +53,18 @@ impl Connection {
         Self { mode: Some(Mode::Peer), listen, ..Self::default() }
     }
 
+    /// The mode this process joins in: `--mode` if given; otherwise a process told where
+    /// a router is joins as its client (a peer would also try to meet the other peers
+    /// directly, which a router-centred deployment does not allow), and a process told
+    /// nothing takes `default_mode`.
+    pub fn mode(&self, default_mode: Mode) -> Mode {
+        match self.mode {
+            Some(mode) => mode,
+            None if default_mode == Mode::Peer && !self.connect.is_empty() => Mode::Client,
+            None => default_mode,
+        }
+    }
+
     pub fn zenoh_config(&self, default_mode: Mode) -> anyhow::Result<zenoh::Config> {
         let mut config = match &self.zenoh_config {
             Some(path) => zenoh::Config::from_file(path)
@@ -65,7 +78,7 @@ impl Connection {
                 .map_err(|e| anyhow::anyhow!("{flag}: Zenoh refused `{key}` = {value}: {e}"))
         };
         self.check_endpoints()?;
-        let mode = self.mode.unwrap_or(default_mode);
+        let mode = self.mode(default_mode);
         insert(&mut config, "mode", format!("\"{}\"", mode.as_str()), "--mode")?;
         insert(&mut config, "connect/endpoints", serde_json::to_string(&self.connect)?, "--connect")?;
         if !self.listen.is_empty() || mode != Mode::Router {
@@ -118,6 +131,18 @@ mod tests {
         assert_eq!(config.get_json("mode").unwrap(), "\"client\"");
         assert_eq!(config.get_json("connect/endpoints").unwrap(), "[\"tcp/127.0.0.1:7447\"]");
         assert_eq!(config.get_json("scouting/multicast/enabled").unwrap(), "false");
+    }
+
+    #[test]
+    fn a_process_told_where_the_router_is_joins_as_its_client() {
+        let connect = vec!["tcp/127.0.0.1:7447".to_string()];
+        let told = Connection { connect: connect.clone(), ..Connection::default() };
+        assert_eq!(told.mode(Mode::Peer), Mode::Client);
+        assert_eq!(told.zenoh_config(Mode::Peer).unwrap().get_json("mode").unwrap(), "\"client\"");
+        assert_eq!(Connection::default().mode(Mode::Peer), Mode::Peer);
+        assert_eq!(told.mode(Mode::Router), Mode::Router, "a router connecting to another stays a router");
+        let asked = Connection { mode: Some(Mode::Peer), connect, ..Connection::default() };
+        assert_eq!(asked.mode(Mode::Peer), Mode::Peer);
     }
 
     #[test]

@@ -5,7 +5,7 @@
 //! publishes its metrics. It stops when the replay server says the budget is done.
 //!
 //! The learner's count of batches is the run's: every sample request carries the batches
-//! it has received (`drawn`, restored from the checkpoint on `--resume`), and the replay
+//! it has received (`drawn`, restored from the checkpoint when it resumes), and the replay
 //! server's rate limit and end of run go by that count. Batches drawn by a learner that was
 //! killed after its last checkpoint are therefore owed again to the one that resumes.
 

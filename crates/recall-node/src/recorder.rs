@@ -192,6 +192,7 @@ pub fn record(
                     updates: test.updates,
                     env_steps: end.env_steps,
                     reason: "the step budget is done".into(),
+                    over: true,
                 });
                 return Ok(records);
             }
@@ -204,6 +205,7 @@ pub fn record(
         updates: records.last().map_or(0, |r: &EpochRecord| r.updates),
         env_steps: progress.steps as u64,
         reason: "stopped".into(),
+        over: false,
     });
     Ok(records)
 }

@@ -12,7 +12,7 @@
 //! its chunks stop coming: zenoh may deliver the token's removal (a declaration) ahead of
 //! transitions still queued at bulk priority, so the last of them can arrive after it.
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::sync::mpsc::channel;
 use std::time::{Duration, Instant};
 
@@ -115,6 +115,8 @@ pub struct ReplayServer {
     /// Batches handed out, for the metrics only (some may have been lost with a learner).
     sampled: u64,
     cut_short: u64,
+    /// Transitions stored from each actor, by id.
+    stored_by_actor: BTreeMap<String, u64>,
     rejections: Rejections,
     metrics: MetricsOut,
     epoch: Epoch,
@@ -159,6 +161,7 @@ impl ReplayServer {
             next_key: 0,
             sampled: 0,
             cut_short: 0,
+            stored_by_actor: BTreeMap::new(),
             rejections: Rejections::default(),
             metrics: MetricsOut::new(context, Role::Replay, id),
             epoch: Epoch { index: 1, ..Epoch::default() },
@@ -179,6 +182,7 @@ impl ReplayServer {
             self.next_key
         });
         let (o, a) = (chunk.obs_dim as usize, chunk.act_dim as usize);
+        let before = self.store.inserted_total();
         for i in 0..chunk.len() {
             if self.store.inserted_total() >= self.limiter.total_steps() {
                 break;
@@ -193,6 +197,7 @@ impl ReplayServer {
             };
             if let Err(error) = self.store.insert(key, &transition) {
                 self.rejections.reject("replay/insert", &error);
+                self.count_stored(&chunk.actor, before);
                 return;
             }
             if transition.terminated || transition.truncated {
@@ -204,8 +209,17 @@ impl ReplayServer {
             }
             self.close_epoch_if_due(&chunk);
         }
+        self.count_stored(&chunk.actor, before);
         if chunk.cut_short && self.open.remove(&episode).is_some() && self.store.truncate_episode(key) {
             self.cut_short += 1;
+        }
+    }
+
+    /// Credits `actor` with what was stored since the store held `before` transitions.
+    fn count_stored(&mut self, actor: &str, before: u64) {
+        let stored = self.store.inserted_total() - before;
+        if stored > 0 {
+            *self.stored_by_actor.entry(actor.to_string()).or_default() += stored;
         }
     }
 
@@ -331,6 +345,7 @@ impl ReplayServer {
             sample_rate: (sampled - self.reported.1) as f64 / seconds,
             cut_short: self.cut_short,
             rejected: self.rejections.count(),
+            stored_by_actor: self.stored_by_actor.clone(),
         });
         self.reported = (inserted, sampled);
     }

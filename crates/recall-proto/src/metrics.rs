@@ -3,6 +3,8 @@
 //! and `kind`, then the fields of that kind. Any Zenoh client can read them without our
 //! code; `docs/protocol.md` lists every kind and field.
 
+use std::collections::BTreeMap;
+
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -51,6 +53,9 @@ pub enum MetricBody {
         cut_short: u64,
         /// Messages refused (malformed, wrong version, non-finite), so far.
         rejected: u64,
+        /// Transitions stored from each actor, by actor id.
+        #[serde(default)]
+        stored_by_actor: BTreeMap<String, u64>,
     },
     /// Replay server: the run's step count passed the end of an epoch. Carries the
     /// training episodes that ended in it; evaluators test `params_version`.
@@ -93,8 +98,20 @@ pub enum MetricBody {
         last: bool,
     },
     /// Recorder (whoever writes the run's progress table): the run is over, its last
-    /// epoch tested and written (or it was stopped).
-    Finished { updates: u64, env_steps: u64, reason: String },
+    /// epoch tested and written (`over`), or this recorder was stopped and a resumed
+    /// learner may go on with the run (not `over`).
+    Finished {
+        updates: u64,
+        env_steps: u64,
+        reason: String,
+        #[serde(default = "over_by_default")]
+        over: bool,
+    },
+}
+
+/// A `finished` metric without `over` (from before the field) ended its run.
+fn over_by_default() -> bool {
+    true
 }
 
 /// What one learner update measured (the algorithm's update report). Fields of

@@ -872,6 +872,7 @@ fn metric_bodies() -> Vec<(&'static str, MetricBody)> {
                 sample_rate: 350.5,
                 cut_short: 1,
                 rejected: 2,
+                stored_by_actor: [("actor0".to_string(), 600), ("actor1".to_string(), 400)].into(),
             },
         ),
         (
@@ -914,7 +915,10 @@ fn metric_bodies() -> Vec<(&'static str, MetricBody)> {
                 last: true,
             },
         ),
-        ("finished", MetricBody::Finished { updates: 4000, env_steps: 5000, reason: "budget reached".into() }),
+        (
+            "finished",
+            MetricBody::Finished { updates: 4000, env_steps: 5000, reason: "budget reached".into(), over: true },
+        ),
     ]
 }
 
@@ -948,12 +952,12 @@ fn metric_json_uses_the_documented_field_names() {
         &["actor_steps", "episode", "length", "params_version", "return"],
         &["env_timeouts", "episodes", "params_version", "rejected", "steps", "steps_per_sec"],
         &["claimed", "instances", "rejected", "steps"],
-        &["cut_short", "insert_rate", "inserted", "rejected", "sample_rate", "sampled", "size"],
+        &["cut_short", "insert_rate", "inserted", "rejected", "sample_rate", "sampled", "size", "stored_by_actor"],
         &["env_steps", "epoch", "last", "min_updates", "params_version", "train_lengths", "train_returns"],
         &["params_version", "rejected", "skipped_non_finite", "updates", "updates_per_sec", "wait_share"],
         &["epoch", "reports", "updates"],
         &["distances", "env_steps", "epoch", "last", "lengths", "params_version", "returns", "updates"],
-        &["env_steps", "reason", "updates"],
+        &["env_steps", "over", "reason", "updates"],
     ];
     for ((kind, body), expected) in metric_bodies().into_iter().zip(documented) {
         assert_eq!(fields(body), expected, "{kind}");

@@ -56,7 +56,12 @@ impl RunDir {
     }
 
     pub fn checkpoint_path(&self) -> PathBuf {
-        self.path.join("checkpoints").join("latest.safetensors")
+        Self::checkpoint_path_in(&self.path)
+    }
+
+    /// Where the run directory at `path` keeps its checkpoint.
+    pub fn checkpoint_path_in(path: &Path) -> PathBuf {
+        path.join("checkpoints").join("latest.safetensors")
     }
 
     pub fn epoch(&mut self, record: &EpochRecord) -> std::io::Result<()> {

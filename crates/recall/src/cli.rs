@@ -41,7 +41,26 @@ pub enum Command {
     /// Run one role of a run in this process (`recall env serve` is the simulator-env role).
     #[command(flatten)]
     Role(RoleCommand),
-    /// Print a run's metrics live (`recall/<run>/metrics/**`) until its learner finishes.
+    /// Exit 0 if a role of the run is up (its liveliness token is on the router), 1 if
+    /// not: a container health check, or a look by hand.
+    Health {
+        /// The role to look for; `router` checks only that the router answers.
+        #[arg(long, value_enum)]
+        role: HealthRole,
+        /// The run name (its key prefix `recall/<run>/`); not needed for `router`.
+        #[arg(long)]
+        run: Option<String>,
+        /// Only a process of this host counts (an env server or actor that named itself
+        /// `<role>-<host>-<pid>`): a container's own health check.
+        #[arg(long)]
+        here: bool,
+        /// How long to wait for an answer, in seconds.
+        #[arg(long, default_value_t = 3.0)]
+        timeout: f64,
+        #[command(flatten)]
+        connection: Connection,
+    },
+    /// Print a run's metrics live (`recall/<run>/metrics/**`) until its learner finishes the run.
     Watch {
         /// The run name (its key prefix `recall/<run>/`).
         #[arg(long)]
@@ -54,6 +73,17 @@ pub enum Command {
     },
 }
 
+/// What `recall health` looks for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum HealthRole {
+    Router,
+    Env,
+    Actor,
+    Replay,
+    Learner,
+    Evaluator,
+}
+
 /// The roles, one per process.
 #[derive(Debug, Subcommand)]
 pub enum RoleCommand {
@@ -62,8 +92,10 @@ pub enum RoleCommand {
         #[command(flatten)]
         args: RoleArgs,
         /// Worker index: its id is `actor<index>` and its random streams derive from it.
-        #[arg(long, default_value_t = 0)]
-        index: u64,
+        /// Without it the actor names itself after its host and process
+        /// (`actor-<host>-<pid>`), so replicas started alike never collide.
+        #[arg(long)]
+        index: Option<u64>,
     },
     /// Replay server: store transitions, answer sample requests under the rate limiter.
     Replay {
@@ -78,12 +110,13 @@ pub enum RoleCommand {
         args: RoleArgs,
         #[arg(long, default_value = "learner0")]
         id: String,
-        /// Where the run directory (named after the run) is created.
+        /// Where the run directory (named after the run) is created. A learner whose run
+        /// directory holds a checkpoint resumes from it.
         #[arg(long, default_value = "runs")]
         runs_dir: PathBuf,
-        /// Continue from the run directory's checkpoint if there is one.
+        /// Start the run over even if its directory holds a checkpoint.
         #[arg(long)]
-        resume: bool,
+        fresh: bool,
     },
     /// Evaluator: deterministic test episodes at the end of every epoch.
     Evaluator {
@@ -296,9 +329,10 @@ pub enum EnvCommand {
     Serve {
         #[command(flatten)]
         args: RoleArgs,
-        /// This server's id (instances are `<id>_<i>`).
-        #[arg(long, default_value = "env0")]
-        id: String,
+        /// This server's id (instances are `<id>_<i>`); default `env-<host>-<pid>`, so
+        /// replicas started alike never collide.
+        #[arg(long)]
+        id: Option<String>,
         #[arg(long, default_value_t = 1)]
         instances: usize,
     },
@@ -344,6 +378,8 @@ impl Cli {
             Command::Router { .. } | Command::Role(_) | Command::Env(EnvCommand::Serve { .. }) => {
                 "recall=info,recall_node=info,warn"
             }
+            // A health check says yes or no; its answer is the exit status and one line.
+            Command::Health { .. } => "off",
             _ => "recall=info,warn",
         }
     }
@@ -354,6 +390,9 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Train(args) => commands::train::run(args),
         Command::Router { connection } => commands::roles::router(&connection),
         Command::Role(role) => commands::roles::run(role),
+        Command::Health { role, run, here, timeout, connection } => {
+            commands::health::run(role, run.as_deref(), here, timeout, &connection)
+        }
         Command::Watch { run, json, connection } => commands::watch::run(&run, &connection, json),
         Command::Experiment(args) => commands::experiment::run(args),
         Command::Table(args) => commands::table::run(args),
@@ -371,7 +410,9 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(BenchCommand::EndToEnd { steps }) => commands::bench_net::end_to_end(steps),
         Command::Bench(BenchCommand::Pong { connection }) => commands::bench_net::pong(&connection),
         Command::Bench(BenchCommand::Listen { index, connection }) => commands::bench_net::listen(&connection, index),
-        Command::Env(EnvCommand::Serve { args, id, instances }) => commands::roles::serve_env(&args, &id, instances),
+        Command::Env(EnvCommand::Serve { args, id, instances }) => {
+            commands::roles::serve_env(&args, id.as_deref(), instances)
+        }
         Command::Env(EnvCommand::List { json }) => commands::env::list(json),
         Command::Env(EnvCommand::Rollout { task, seed, actions, max_steps }) => {
             commands::env::rollout(&task, seed, actions.as_deref(), max_steps)

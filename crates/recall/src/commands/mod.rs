@@ -5,6 +5,7 @@ pub mod bench_net;
 pub mod env;
 pub mod eval;
 pub mod experiment;
+pub mod health;
 pub mod plot;
 pub mod roles;
 pub mod run_selection;

@@ -1,9 +1,14 @@
 //! One role per process: `recall router`, `recall env serve`, `recall actor`,
 //! `recall replay`, `recall learner`, `recall evaluator`, all taking the same connection
-//! flags. The
-//! learner also records the run (its directory and progress table) and stops every
-//! role when the last epoch is written, or when the last test never comes after its
-//! learner finished (an error that names what it waited for).
+//! flags. The learner also records the run (its directory and progress table), resumes
+//! it from the directory's checkpoint when there is one, and stops every role when the
+//! last epoch is written, or when the last test never comes after its learner finished
+//! (an error that names what it waited for). A learner stopped by a signal stops alone,
+//! so a restarted one carries on with the same run.
+//!
+//! Replicas started with the same command line (scaled containers) tell themselves apart
+//! by their host and process: an env server or actor given no id is named
+//! `<role>-<host>-<pid>`.
 
 use anyhow::Context;
 use recall_config::RunConfig;
@@ -20,7 +25,7 @@ use crate::commands::train::{QuietLog, key_safe};
 pub fn router(connection: &Connection) -> anyhow::Result<()> {
     let session = connection.open(Mode::Router)?;
     let stop = StopSignal::default();
-    shutdown::on_ctrl_c(stop.clone());
+    shutdown::on_stop_signal(stop.clone());
     info!(zid = %session.zid(), listen = ?connection.listen, "router up");
     eprintln!("router up");
     while !stop.is_stopped() {
@@ -29,9 +34,10 @@ pub fn router(connection: &Connection) -> anyhow::Result<()> {
     session.close().wait().map_err(|e| anyhow::anyhow!("closing the router: {e}"))
 }
 
-pub fn serve_env(args: &RoleArgs, id: &str, instances: usize) -> anyhow::Result<()> {
+pub fn serve_env(args: &RoleArgs, id: Option<&str>, instances: usize) -> anyhow::Result<()> {
     let (context, _) = join(args)?;
-    let result = env_server::run(&context, id, instances);
+    let id = id.map_or_else(|| replica_id("env"), str::to_string);
+    let result = env_server::run(&context, &id, instances);
     leave(&context)?;
     result
 }
@@ -42,7 +48,7 @@ fn join(args: &RoleArgs) -> anyhow::Result<(RunContext, String)> {
     let run = args.run.clone().unwrap_or_else(|| key_safe(&config.exp_name));
     let session = args.connection.open(Mode::Peer)?;
     let stop = StopSignal::default();
-    shutdown::on_ctrl_c(stop.clone());
+    shutdown::on_stop_signal(stop.clone());
     Ok((RunContext::new(session, &run, config, stop)?, run))
 }
 
@@ -50,40 +56,86 @@ fn leave(context: &RunContext) -> anyhow::Result<()> {
     context.session.close().wait().map_err(|e| anyhow::anyhow!("closing the session: {e}"))
 }
 
+/// `<role>-<host>-<pid>`, a key chunk unique among the processes of a deployment.
+fn replica_id(role: &str) -> String {
+    format!("{}{}", replica_prefix(role), std::process::id())
+}
+
+/// `<role>-<host>-`: what the ids of this host's replicas of `role` start with.
+pub fn replica_prefix(role: &str) -> String {
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname").unwrap_or_default();
+    let host: String =
+        host.trim().chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' { c } else { '-' }).collect();
+    let host = if host.is_empty() { "host".to_string() } else { host };
+    format!("{role}-{host}-")
+}
+
+/// The index an actor's random streams derive from: its own, or a hash of its id (FNV-1a,
+/// the same on every build) when it named itself.
+fn actor_identity(index: Option<u64>) -> (String, u64) {
+    match index {
+        Some(index) => (format!("actor{index}"), index),
+        None => {
+            let id = replica_id("actor");
+            let hash = id.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x100_0000_01b3));
+            (id, hash)
+        }
+    }
+}
+
 pub fn run(command: RoleCommand) -> anyhow::Result<()> {
     let (context, run) = join(command.args())?;
     let result = match &command {
-        RoleCommand::Actor { index, .. } => actor::run(&context, *index),
+        RoleCommand::Actor { index, .. } => {
+            let (id, index) = actor_identity(*index);
+            actor::run(&context, &id, index)
+        }
         RoleCommand::Replay { id, .. } => replay::run(&context, id),
         RoleCommand::Evaluator { id, .. } => evaluator::run(&context, id),
-        RoleCommand::Learner { id, runs_dir, resume, .. } => {
-            let path = runs_dir.join(&run);
-            let run_dir =
-                if *resume { RunDir::reopen(&path, &context.config) } else { RunDir::create(&path, &context.config) };
-            let mut run_dir = run_dir.with_context(|| format!("opening run directory {}", path.display()))?;
-            let first = if *resume { FirstEpoch::NextToEnd } else { FirstEpoch::One };
-            let checkpoint = Some(run_dir.checkpoint_path());
-            let done = LearnerDone::default();
-            std::thread::scope(|scope| {
-                let learning = scope.spawn(|| {
-                    let result = learner::run(&context, id, checkpoint, *resume);
-                    done.set();
-                    result
-                });
-                let records = recorder::record(&context, Some(&mut run_dir), first, &mut QuietLog, &done);
-                let reason = match &records {
-                    Ok(_) => "the run is over".to_string(),
-                    Err(error) => format!("the learner process failed: {error:#}"),
-                };
-                context.broadcast_stop(&reason)?;
-                context.stop.stop();
-                learning.join().expect("the learner thread panicked")?;
-                records.map(|_| ())
-            })
-        }
+        RoleCommand::Learner { id, runs_dir, fresh, .. } => learn(&context, id, &runs_dir.join(&run), *fresh),
     };
     leave(&context)?;
     result
+}
+
+/// The learner and the run's recorder. It resumes when the run directory holds a
+/// checkpoint (unless `fresh`); when the run is over it tells every role to stop.
+fn learn(context: &RunContext, id: &str, path: &std::path::Path, fresh: bool) -> anyhow::Result<()> {
+    let checkpoint = RunDir::checkpoint_path_in(path);
+    let resume = !fresh && checkpoint.exists();
+    let run_dir = if resume {
+        info!(checkpoint = %checkpoint.display(), "the run directory holds a checkpoint: resuming the run");
+        RunDir::reopen(path, &context.config)
+    } else {
+        RunDir::create(path, &context.config)
+    };
+    let mut run_dir = run_dir.with_context(|| format!("opening run directory {}", path.display()))?;
+    let first = if resume { FirstEpoch::NextToEnd } else { FirstEpoch::One };
+    let checkpoint = Some(run_dir.checkpoint_path());
+    let done = LearnerDone::default();
+    std::thread::scope(|scope| {
+        let learning = scope.spawn(|| {
+            let result = learner::run(context, id, checkpoint, resume);
+            done.set();
+            result
+        });
+        let records = recorder::record(context, Some(&mut run_dir), first, &mut QuietLog, &done);
+        // Stopped from outside (a signal, an operator): the run goes on without this
+        // process, and a restarted learner resumes it.
+        let stopped_from_outside = context.stop.is_stopped();
+        context.stop.stop();
+        let learned = learning.join().expect("the learner thread panicked");
+        // A failing learner stops its own process first, and the run with it.
+        if !stopped_from_outside || learned.is_err() {
+            let reason = match (&records, &learned) {
+                (Err(error), _) | (_, Err(error)) => format!("the learner process failed: {error:#}"),
+                _ => "the run is over".to_string(),
+            };
+            context.broadcast_stop(&reason)?;
+        }
+        learned?;
+        records.map(|_| ())
+    })
 }
 
 impl RoleCommand {

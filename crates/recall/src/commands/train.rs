@@ -42,7 +42,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     }
     let embedded = Embedded { run: key_safe(&name), listen: args.listen.clone() };
     let stop = StopSignal::default();
-    shutdown::on_ctrl_c(stop.clone());
+    shutdown::on_stop_signal(stop.clone());
     let total = config.train.total_steps;
     let records = if args.quiet {
         all_in_one::train(config, &embedded, Some(run_dir), stop, &mut QuietLog)?

@@ -1,5 +1,6 @@
 //! `recall watch --run NAME`: subscribes to a run's metrics (`recall/<run>/metrics/**`)
-//! and prints them as they arrive, one line each, until the learner reports the end.
+//! and prints them as they arrive, one line each, until the learner reports the end of
+//! the run (a learner stopped by a signal is not the end: a resumed one goes on).
 
 use std::io::Write;
 
@@ -16,7 +17,7 @@ pub fn run(run: &str, connection: &Connection, json: bool) -> anyhow::Result<()>
     let subscriber =
         session.declare_subscriber(keys.all_metrics()).wait().map_err(|e| anyhow::anyhow!("subscribing: {e}"))?;
     let stop = StopSignal::default();
-    shutdown::on_ctrl_c(stop.clone());
+    shutdown::on_stop_signal(stop.clone());
     eprintln!("watching {}", keys.all_metrics());
     // Line-buffered: each metric reaches the reader as it arrives.
     let mut out = std::io::stdout().lock();
@@ -35,7 +36,8 @@ pub fn run(run: &str, connection: &Connection, json: bool) -> anyhow::Result<()>
         } else {
             writeln!(out, "{}", line(&metric)?)?;
         }
-        if let MetricBody::Finished { .. } = metric.body {
+        // A recorder that was only stopped may be followed by a resumed learner.
+        if let MetricBody::Finished { over: true, .. } = metric.body {
             break;
         }
     }
