@@ -1,0 +1,107 @@
+# Recall's roles as containers on one host (docs/deploy.md):
+#
+#   bash deploy/build-image.sh
+#   docker compose -f deploy/docker-compose.yml up --scale env=2 --scale actor=4
+#
+# Every replica of a service runs the same command: env servers and actors name
+# themselves after their container, and actors claim free environment instances, so
+# scaling up or down, before or during a run, needs no other change. The learner resumes
+# the run from its checkpoint when the run directory holds one.
+#
+# Variables (from the shell or an .env file beside this one):
+#   RECALL_CONFIG         the run config on the host (default ../configs/distributed.toml)
+#   RECALL_RUN            the run name, key prefix recall/<run>/ (default r1)
+#   RECALL_RUNS           where run directories go on the host (default ../runs, so the
+#                         run is runs/<run>/ as for `recall train`)
+#   RECALL_PORT           the router's port on the host (default 7447)
+#   RECALL_BIND           the host address the port is published on (default 127.0.0.1:
+#                         only this host reaches the router)
+#   RECALL_UPSTREAM       routers on other hosts this one connects to, as a JSON list,
+#                         e.g. '["tcp/10.0.0.1:7447"]' (default none)
+#   RECALL_ENV_INSTANCES  environment instances per env server (default 4)
+#   RECALL_IMAGE          the image (default recall:local)
+
+x-role: &role
+  image: ${RECALL_IMAGE:-recall:local}
+  restart: on-failure
+  volumes:
+    - ${RECALL_CONFIG:-../configs/distributed.toml}:/etc/recall/run.toml:ro
+  networks: [recall]
+  depends_on:
+    router:
+      condition: service_healthy
+
+services:
+  router:
+    image: ${RECALL_IMAGE:-recall:local}
+    restart: on-failure
+    command: ["router", "--listen", "tcp/0.0.0.0:7447", "--cfg", "scouting/multicast/enabled:false",
+              "--cfg", "connect/endpoints:${RECALL_UPSTREAM:-[]}"]
+    ports:
+      - "${RECALL_BIND:-127.0.0.1}:${RECALL_PORT:-7447}:7447"
+    networks: [recall]
+    healthcheck:
+      test: ["CMD", "/usr/local/bin/recall", "health", "--role", "router", "--connect", "tcp/127.0.0.1:7447"]
+      interval: 2s
+      timeout: 5s
+      retries: 30
+
+  replay:
+    <<: *role
+    command: ["replay", "/etc/recall/run.toml", "--run", "${RECALL_RUN:-r1}", "--connect", "tcp/router:7447"]
+    healthcheck:
+      test: ["CMD", "/usr/local/bin/recall", "health", "--role", "replay", "--run", "${RECALL_RUN:-r1}",
+             "--connect", "tcp/router:7447"]
+      interval: 5s
+      timeout: 5s
+      retries: 3
+
+  learner:
+    <<: *role
+    command: ["learner", "/etc/recall/run.toml", "--run", "${RECALL_RUN:-r1}", "--connect", "tcp/router:7447",
+              "--runs-dir", "/runs"]
+    volumes:
+      - ${RECALL_CONFIG:-../configs/distributed.toml}:/etc/recall/run.toml:ro
+      - ${RECALL_RUNS:-../runs}:/runs
+    # Time to write the checkpoint after SIGTERM.
+    stop_grace_period: 60s
+    healthcheck:
+      test: ["CMD", "/usr/local/bin/recall", "health", "--role", "learner", "--run", "${RECALL_RUN:-r1}",
+             "--connect", "tcp/router:7447"]
+      interval: 5s
+      timeout: 5s
+      retries: 3
+
+  evaluator:
+    <<: *role
+    command: ["evaluator", "/etc/recall/run.toml", "--run", "${RECALL_RUN:-r1}", "--connect", "tcp/router:7447"]
+    healthcheck:
+      test: ["CMD", "/usr/local/bin/recall", "health", "--role", "evaluator", "--run", "${RECALL_RUN:-r1}",
+             "--connect", "tcp/router:7447"]
+      interval: 5s
+      timeout: 5s
+      retries: 3
+
+  env:
+    <<: *role
+    command: ["env", "serve", "/etc/recall/run.toml", "--run", "${RECALL_RUN:-r1}", "--connect", "tcp/router:7447",
+              "--instances", "${RECALL_ENV_INSTANCES:-4}"]
+    healthcheck:
+      test: ["CMD", "/usr/local/bin/recall", "health", "--role", "env", "--here", "--run", "${RECALL_RUN:-r1}",
+             "--connect", "tcp/router:7447"]
+      interval: 5s
+      timeout: 5s
+      retries: 3
+
+  actor:
+    <<: *role
+    command: ["actor", "/etc/recall/run.toml", "--run", "${RECALL_RUN:-r1}", "--connect", "tcp/router:7447"]
+    healthcheck:
+      test: ["CMD", "/usr/local/bin/recall", "health", "--role", "actor", "--here", "--run", "${RECALL_RUN:-r1}",
+             "--connect", "tcp/router:7447"]
+      interval: 5s
+      timeout: 5s
+      retries: 3
+
+networks:
+  recall: {}
