@@ -4,7 +4,8 @@ run, and the time from start to the learner's first update (docs/benchmarks.md).
 
     bash deploy/build-image.sh && python3 deploy/bench.py [--seconds 30] [--actors 1,2,4]
 
-Needs only the standard library, the release binary and the image recall:local. Each case
+Needs only the standard library, the release binary and the image recall:local. The compose
+cases run secured, as the compose file does; the local processes on an open router. Each case
 runs a fresh run that never reaches its budget, measured over `--seconds` after a warm-up
 of 20 s; everything it starts is stopped and removed at the end of the case.
 """
@@ -51,10 +52,10 @@ def compose_program() -> list[str]:
 class Watch:
     """`recall watch --json` on the run, its metrics kept with their arrival time."""
 
-    def __init__(self, endpoint: str):
+    def __init__(self, endpoint: str, login: list[str]):
         self.metrics: list[tuple[float, dict]] = []
         self.process = subprocess.Popen(
-            [RECALL, "watch", "--run", "r1", "--json", "--connect", endpoint],
+            [RECALL, "watch", "--run", "r1", "--json", "--connect", endpoint, *login],
             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         threading.Thread(target=self._read, daemon=True).start()
 
@@ -86,10 +87,10 @@ def rates(watch: Watch, start: float, seconds: float) -> tuple[float, float]:
     return steps, updates
 
 
-def measure(start_roles, stop_roles, endpoint: str, seconds: float) -> tuple[float, float, float]:
+def measure(start_roles, stop_roles, endpoint: str, seconds: float, login: list[str]) -> tuple[float, float, float]:
     start = time.time()
     start_roles()
-    watch = Watch(endpoint)
+    watch = Watch(endpoint, login)
     try:
         time.sleep(WARM_UP + seconds + 2)
         steps, updates = rates(watch, start, seconds)
@@ -102,8 +103,11 @@ def measure(start_roles, stop_roles, endpoint: str, seconds: float) -> tuple[flo
 
 def compose_case(actors: int, seconds: float, workdir: pathlib.Path) -> tuple[float, float, float]:
     port = free_port()
+    secrets = workdir / "secrets"
+    subprocess.run(["bash", str(REPO / "deploy/make-secrets.sh"), "--out", str(secrets)], check=True,
+                   capture_output=True)
     env = dict(os.environ, RECALL_CONFIG=str(workdir / "run.toml"), RECALL_RUNS=str(workdir / "runs"),
-               RECALL_RUN="r1", RECALL_PORT=str(port))
+               RECALL_RUN="r1", RECALL_PORT=str(port), RECALL_SECRETS=str(secrets))
     base = compose_program() + ["-f", str(REPO / "deploy/docker-compose.yml"), "-p", f"recall-bench-{actors}"]
 
     def up():
@@ -114,7 +118,7 @@ def compose_case(actors: int, seconds: float, workdir: pathlib.Path) -> tuple[fl
         subprocess.run(base + ["down", "--volumes", "--remove-orphans", "--timeout", "5"], env=env,
                        capture_output=True)
 
-    return measure(up, down, f"tcp/127.0.0.1:{port}", seconds)
+    return measure(up, down, f"tcp/127.0.0.1:{port}", seconds, ["--credentials", str(secrets / "viewer.cred")])
 
 
 def local_case(actors: int, seconds: float, workdir: pathlib.Path) -> tuple[float, float, float]:
@@ -142,7 +146,7 @@ def local_case(actors: int, seconds: float, workdir: pathlib.Path) -> tuple[floa
             process.kill()
             process.wait()
 
-    return measure(up, down, endpoint, seconds)
+    return measure(up, down, endpoint, seconds, [])
 
 
 def main():

@@ -242,3 +242,13 @@ fn health_says_yes_or_no_in_its_exit_status_and_one_line() {
     let (code, said) = answer(&["--role", "actor"]);
     assert_eq!((code, said.as_str()), (Some(1), "error: --role actor needs --run NAME"));
 }
+
+#[test]
+fn a_router_open_beyond_loopback_is_refused_unless_asked_for() {
+    let dir = tempfile::tempdir().unwrap();
+    let output = recall(&["router", "--listen", "tcp/0.0.0.0:0"], dir.path());
+    assert_eq!(output.status.code(), Some(1));
+    let said = String::from_utf8_lossy(&output.stderr);
+    assert!(said.contains("refusing to listen on tcp/0.0.0.0:0 without --users"), "{said}");
+    assert!(said.contains("--open"), "{said}");
+}

@@ -137,6 +137,8 @@ impl Deployment {
         let dir = tempfile::tempdir().unwrap();
         std::fs::write(dir.path().join("run.toml"), config(total_steps)).unwrap();
         std::fs::create_dir(dir.path().join("runs")).unwrap();
+        let secrets = dir.path().join("secrets");
+        run(Command::new("bash").arg(repo().join("deploy/make-secrets.sh")).arg("--out").arg(&secrets));
         let project = format!("recall-test-{name}-{}", std::process::id());
         let deployment = Self {
             project,
@@ -173,6 +175,7 @@ impl Deployment {
             .env("RECALL_IMAGE", IMAGE)
             .env("RECALL_CONFIG", self.dir.path().join("run.toml"))
             .env("RECALL_RUNS", self.dir.path().join("runs"))
+            .env("RECALL_SECRETS", self.dir.path().join("secrets"))
             .env("RECALL_RUN", &self.run)
             .env("RECALL_PORT", self.port.to_string())
             .env("RECALL_ENV_INSTANCES", "4")
@@ -190,7 +193,8 @@ impl Deployment {
         let out = File::create(self.dir.path().join("watch.out")).unwrap();
         let endpoint = self.endpoint();
         let watch = Command::new(RECALL)
-            .args(["watch", "--run", &self.run, "--json", "--connect", &endpoint])
+            .args(["watch", "--run", &self.run, "--json", "--connect", &endpoint, "--credentials"])
+            .arg(self.credentials("viewer"))
             .stdout(out)
             .stderr(File::create(self.dir.path().join("watch.err")).unwrap())
             .spawn()
@@ -205,6 +209,11 @@ impl Deployment {
             args.extend(["--scale".into(), format!("{service}={n}")]);
         }
         self.compose(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    }
+
+    /// The credentials file of `user`, as make-secrets.sh wrote it.
+    fn credentials(&self, user: &str) -> PathBuf {
+        self.dir.path().join("secrets").join(format!("{user}.cred"))
     }
 
     fn endpoint(&self) -> String {
@@ -287,10 +296,21 @@ fn a_scaled_deployment_trains_to_its_budget_and_the_host_reads_every_role() {
     let python = Command::new(python)
         .arg(&script)
         .args([&deployment.endpoint(), &deployment.run, "240"])
+        .arg(deployment.credentials("viewer"))
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
+    let health = |credentials: Option<PathBuf>| {
+        let mut command = Command::new(RECALL);
+        command.args(["health", "--role", "router", "--connect", &deployment.endpoint()]);
+        if let Some(credentials) = credentials {
+            command.arg("--credentials").arg(credentials);
+        }
+        command.output().unwrap().status.success()
+    };
+    assert!(!health(None), "the router let a session without credentials in");
+    assert!(health(Some(deployment.credentials("viewer"))), "the viewer could not log in");
     let progress = deployment.finishes(Duration::from_secs(240));
     assert_eq!(progress.lines().count(), 1 + 5, "a header and one row per epoch:\n{progress}");
     assert_eq!(Deployment::last_row_steps(&progress), 20_000.0, "{progress}");

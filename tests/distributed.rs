@@ -3,7 +3,9 @@
 //! while `recall watch` and a Python client that no Recall code helps read the metrics.
 //! Mid-run one actor is killed with SIGKILL, garbage is published on two topics, and the
 //! env server is killed while a second one takes over. Another run kills its learner late
-//! and resumes it from its checkpoint. The README's commands are run as written.
+//! and resumes it from its checkpoint. The README's commands are run as written. A run on
+//! a secured router shows that strangers cannot log in and that a role's user can do
+//! nothing but its own part.
 
 use std::fs::File;
 use std::io::{BufRead, BufReader};
@@ -11,7 +13,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use recall_proto::{Keys, Metric, MetricBody, PROTOCOL_VERSION};
+use recall_proto::{Control, Keys, Metric, MetricBody, PROTOCOL_VERSION, ParamSnapshot, decode, encode};
 use serde_json::Value;
 use zenoh::Wait;
 
@@ -558,4 +560,147 @@ fn the_readme_distributed_commands_train_as_written() {
     let replay = all.iter().rev().find(|m| m["kind"] == "replay").expect("the replay server reported");
     let actors = replay["stored_by_actor"].as_object().unwrap();
     assert_eq!(actors.len(), 2, "both actors named themselves apart and were stored: {replay}");
+}
+
+/// A client session to `endpoint`, logged in as `user` with `password` when given.
+fn client(endpoint: &str, login: Option<(&str, &str)>) -> zenoh::Result<zenoh::Session> {
+    let mut config = zenoh::Config::from_json5(&format!(
+        "{{ mode: 'client', connect: {{ endpoints: ['{endpoint}'] }}, scouting: {{ multicast: {{ enabled: false }} }} }}"
+    ))
+    .unwrap();
+    if let Some((user, password)) = login {
+        config.insert_json5("transport/auth/usrpwd/user", &format!("\"{user}\"")).unwrap();
+        config.insert_json5("transport/auth/usrpwd/password", &format!("\"{password}\"")).unwrap();
+    }
+    zenoh::open(config).wait()
+}
+
+/// A secured router (`--users`) and a run whose roles log in with their own credentials.
+/// Strangers and wrong passwords are refused at session open; with an actor's login, a
+/// stop on `control`, a forged parameter snapshot and an answer to `replay/sample` reach
+/// no one; the viewer reads every role's metrics (from Python too) and cannot stop the
+/// run; the router logs what it denied.
+#[test]
+fn a_secured_router_lets_each_user_do_only_its_roles_part() {
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path();
+    let run = "secured";
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let users = ["learner", "replay", "env", "actor", "evaluator", "operator", "viewer", "router"];
+    let password = |user: &str| format!("{user}-pw-7f3a");
+    let lines: Vec<String> = users.iter().map(|u| format!("{u}:{}", password(u))).collect();
+    std::fs::write(dir.join("users.txt"), lines.join("\n") + "\n").unwrap();
+    for user in users {
+        std::fs::write(dir.join(format!("{user}.cred")), format!("{user}:{}\n", password(user))).unwrap();
+    }
+    let login = |user: &str| -> Vec<String> {
+        vec!["--credentials".into(), dir.join(format!("{user}.cred")).display().to_string()]
+    };
+    let sets = [
+        "task=\"Pendulum\"",
+        "algo.name=\"td3\"",
+        "network.mlp=[32, 32]",
+        "train.schedule=\"async\"",
+        "train.total_steps=20000",
+        "train.start_steps=500",
+        "train.update_after=500",
+        "train.steps_per_epoch=5000",
+        "train.test_episodes=1",
+        "replay.samples_per_insert=0.05",
+        "replay.rate_tolerance=50",
+    ];
+    let role = |name: &str, user: &str, extra: &[&str]| {
+        let mut args = role_args(name, run, &endpoint, &sets, extra);
+        args.extend(login(user));
+        args
+    };
+    let users_arg = dir.join("users.txt").display().to_string();
+    let router =
+        Process::recall(dir, "router", &["router", "--listen", &endpoint, "--users", &users_arg].map(String::from));
+    std::thread::sleep(Duration::from_millis(500));
+
+    assert!(client(&endpoint, None).is_err(), "a session without credentials was let in");
+    assert!(client(&endpoint, Some(("actor", "wrong"))).is_err(), "a wrong password was let in");
+    assert!(client(&endpoint, Some(("nobody", "nothing"))).is_err(), "an unknown user was let in");
+
+    let mut watch_args: Vec<String> =
+        ["watch", "--run", run, "--json", "--connect", &endpoint].map(String::from).into();
+    watch_args.extend(login("viewer"));
+    let watch = Process::recall(dir, "watch", &watch_args);
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/watch_metrics.py");
+    let viewer_file = dir.join("viewer.cred").display().to_string();
+    let python_client = Process::start(
+        dir,
+        "python",
+        python_with_zenoh().to_str().unwrap(),
+        &[script.display().to_string(), endpoint.clone(), run.into(), "240".into(), viewer_file],
+    );
+    let runs = dir.join("runs").display().to_string();
+    let mut roles = vec![
+        Process::recall(dir, "env", &role("env serve", "env", &["--id", "env0"])),
+        Process::recall(dir, "replay", &role("replay", "replay", &[])),
+        Process::recall(dir, "evaluator", &role("evaluator", "evaluator", &[])),
+        Process::recall(dir, "actor0", &role("actor", "actor", &["--index", "0"])),
+    ];
+    let mut learner = Process::recall(dir, "learner", &role("learner", "learner", &["--runs-dir", &runs]));
+    let mut everyone: Vec<Logs> = roles.iter().map(Process::logs).collect();
+    everyone.extend([learner.logs(), router.logs(), watch.logs()]);
+    wait_for("the actor acts with the learner's parameters", Duration::from_secs(60), &everyone, || {
+        held_versions(&metrics(&watch), "actor0") >= 2
+    });
+
+    // An actor's login: it may hear parameters, not publish them.
+    let intruder = client(&endpoint, Some(("actor", &password("actor")))).unwrap();
+    let keys = Keys::new(run).unwrap();
+    let snapshots = intruder.declare_subscriber(keys.params()).wait().unwrap();
+    let sample = snapshots.recv_timeout(Duration::from_secs(30)).unwrap().expect("the actor's user hears parameters");
+    let real: ParamSnapshot = decode(&sample.payload().to_bytes()).unwrap();
+    let forged = ParamSnapshot { version: u64::MAX, ..real };
+    intruder.put(keys.params(), encode(&forged)).wait().unwrap();
+    intruder.put(keys.control(), encode(&Control::Stop { reason: "an actor says stop".into() })).wait().unwrap();
+    let asked = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let counted = asked.clone();
+    let _answering = intruder
+        .declare_queryable(keys.replay_sample())
+        .callback(move |_| {
+            counted.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        })
+        .wait()
+        .unwrap();
+    // The viewer's login: it reads, and may not stop the run either.
+    let viewer = client(&endpoint, Some(("viewer", &password("viewer")))).unwrap();
+    viewer.put(keys.control(), encode(&Control::Stop { reason: "a viewer says stop".into() })).wait().unwrap();
+    let updates_then = field(newest(&metrics(&watch), "learner", "learner0"), "updates");
+    wait_for("the learner goes on updating", Duration::from_secs(60), &everyone, || {
+        field(newest(&metrics(&watch), "learner", "learner0"), "updates") > updates_then + 100
+    });
+    assert_eq!(asked.load(std::sync::atomic::Ordering::SeqCst), 0, "sample requests reached the actor's queryable");
+    learner.finishes(Duration::from_secs(240));
+    for process in &mut roles {
+        process.finishes(Duration::from_secs(30));
+    }
+    for logs in &everyone {
+        let log = std::fs::read_to_string(&logs.stderr).unwrap();
+        assert!(!log.contains("says stop"), "{} obeyed a stop it should never have heard:\n{log}", logs.name);
+    }
+    let all = metrics(&watch);
+    assert!(
+        all.iter().filter(|m| m["kind"] == "actor").all(|m| m["params_version"].as_u64() != Some(u64::MAX)),
+        "the actor took the forged snapshot"
+    );
+    let router_log = std::fs::read_to_string(&router.stderr).unwrap();
+    for denied in [&keys.control(), &keys.params(), &keys.replay_sample()] {
+        assert!(
+            router_log.lines().any(|l| l.contains("denied:") && l.contains(denied.as_str())),
+            "the router did not log what it denied on {denied}:\n{router_log}"
+        );
+    }
+    let mut python_client = python_client;
+    python_client.finishes(Duration::from_secs(60));
+    let seen: Value = serde_json::from_str(std::fs::read_to_string(&python_client.stdout).unwrap().trim()).unwrap();
+    for role in ["env", "actor", "replay", "learner", "evaluator", "recorder"] {
+        assert!(seen["roles"][role].is_array(), "the viewer's Python client saw nothing from the {role}: {seen}");
+    }
+    intruder.close().wait().unwrap();
+    viewer.close().wait().unwrap();
 }

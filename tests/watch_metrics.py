@@ -1,6 +1,6 @@
 """Watches a Recall run's metrics from Python with nothing but eclipse-zenoh and json.
 
-    python watch_metrics.py tcp/127.0.0.1:7447 <run> <seconds>
+    python watch_metrics.py tcp/127.0.0.1:7447 <run> <seconds> [<credentials file>]
 
 Prints one JSON object: how many metrics of each kind arrived, the kinds each role sent,
 and the mean test return of the last `test` metric. Stops early when the run's recorder
@@ -19,6 +19,12 @@ def main() -> None:
     config = zenoh.Config()
     config.insert_json5("mode", '"client"')
     config.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    if len(sys.argv) > 4:
+        # A secured router's viewer (docs/security.md): USER:PASSWORD on one line.
+        with open(sys.argv[4]) as credentials:
+            user, password = credentials.read().strip().split(":", 1)
+        config.insert_json5("transport/auth/usrpwd/user", json.dumps(user))
+        config.insert_json5("transport/auth/usrpwd/password", json.dumps(password))
     kinds: dict[str, int] = {}
     roles: dict[str, set[str]] = {}
     last_test = None

@@ -1,7 +1,7 @@
 //! The connection flags every role takes (`--mode`, `--connect`, `--listen`,
 //! `--zenoh-config`, `--cfg KEY:JSON5`), and the Zenoh config they make.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 
@@ -45,6 +45,10 @@ pub struct Connection {
     /// runs on one machine do not meet by accident.
     #[arg(long)]
     pub multicast_scouting: bool,
+    /// A file holding `USER:PASSWORD` on one line: the user this process logs in to a
+    /// secured router as (docs/security.md). Never on the command line, where `ps` shows it.
+    #[arg(long, value_name = "FILE")]
+    pub credentials: Option<PathBuf>,
 }
 
 impl Connection {
@@ -86,6 +90,11 @@ impl Connection {
         }
         let multicast = self.multicast_scouting || (mode == Mode::Router && self.zenoh_config.is_none());
         insert(&mut config, "scouting/multicast/enabled", multicast.to_string(), "--multicast-scouting")?;
+        if let Some(path) = &self.credentials {
+            let (user, password) = read_credentials(path)?;
+            insert(&mut config, "transport/auth/usrpwd/user", serde_json::to_string(&user)?, "--credentials")?;
+            insert(&mut config, "transport/auth/usrpwd/password", serde_json::to_string(&password)?, "--credentials")?;
+        }
         for item in &self.cfg {
             let Some((key, value)) = item.split_once(':') else {
                 bail!("--cfg `{item}` must look like KEY:JSON5, e.g. scouting/multicast/enabled:false");
@@ -112,6 +121,18 @@ impl Connection {
         use zenoh::Wait;
         let config = self.zenoh_config(default_mode)?;
         zenoh::open(config).wait().map_err(|e| anyhow::anyhow!("opening the Zenoh session: {e}"))
+    }
+}
+
+/// The user and password of a credentials file (`USER:PASSWORD`, one line).
+pub fn read_credentials(path: &Path) -> anyhow::Result<(String, String)> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| anyhow::anyhow!("--credentials {}: cannot read it: {e}", path.display()))?;
+    match text.trim().split_once(':') {
+        Some((user, password)) if !user.is_empty() && !password.is_empty() && !text.trim().contains('\n') => {
+            Ok((user.to_string(), password.to_string()))
+        }
+        _ => bail!("--credentials {}: the file must hold one line USER:PASSWORD", path.display()),
     }
 }
 
@@ -143,6 +164,22 @@ mod tests {
         assert_eq!(told.mode(Mode::Router), Mode::Router, "a router connecting to another stays a router");
         let asked = Connection { mode: Some(Mode::Peer), connect, ..Connection::default() };
         assert_eq!(asked.mode(Mode::Peer), Mode::Peer);
+    }
+
+    #[test]
+    fn credentials_come_from_a_file_and_a_bad_one_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let good = dir.path().join("actor.cred");
+        std::fs::write(&good, "actor:s3cret\n").unwrap();
+        let connection = Connection { credentials: Some(good), ..Connection::default() };
+        let config = connection.zenoh_config(Mode::Client).unwrap();
+        assert_eq!(config.get_json("transport/auth/usrpwd/user").unwrap(), "\"actor\"");
+        let bad = dir.path().join("bad.cred");
+        std::fs::write(&bad, "no colon here").unwrap();
+        let error = read_credentials(&bad).unwrap_err().to_string();
+        assert!(error.contains("bad.cred") && error.contains("USER:PASSWORD"), "{error}");
+        let error = read_credentials(&dir.path().join("missing")).unwrap_err().to_string();
+        assert!(error.contains("missing: cannot read it"), "{error}");
     }
 
     #[test]

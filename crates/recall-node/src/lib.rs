@@ -1,6 +1,7 @@
 //! Recall's roles over Zenoh, and the all-in-one run that hosts them all in one process.
 //!
 //! - [`connection`]: the connection flags every role shares, turned into a Zenoh config;
+//! - [`access`]: what each role's user may do on a secured router;
 //! - [`wire`]: publishing and decoding messages, rejection counters, metrics, stopping;
 //! - [`schedule`]: how many batches the replay server may hand out (sync and async);
 //! - [`env_server`], [`actor`], [`replay`], [`learner`], [`evaluator`]: the roles;
@@ -13,6 +14,7 @@
 //! `recall-algo` and `recall-replay` exactly as the single-process trainer does.
 #![forbid(unsafe_code)]
 
+pub mod access;
 pub mod actor;
 pub mod all_in_one;
 pub mod connection;

@@ -34,10 +34,7 @@ pub enum Command {
     /// Test trained agents on other sensor models and history lengths (cross-evaluation).
     Eval(EvalArgs),
     /// Run a Zenoh router for roles in separate processes to meet at.
-    Router {
-        #[command(flatten)]
-        connection: Connection,
-    },
+    Router(RouterArgs),
     /// Run one role of a run in this process (`recall env serve` is the simulator-env role).
     #[command(flatten)]
     Role(RoleCommand),
@@ -71,6 +68,32 @@ pub enum Command {
         #[command(flatten)]
         connection: Connection,
     },
+}
+
+#[derive(Debug, clap::Args)]
+pub struct RouterArgs {
+    /// Require credentials: a file of `USER:PASSWORD` lines, one user per role
+    /// (`learner`, `replay`, `env`, `actor`, `evaluator`, `operator`, `viewer`, `router`),
+    /// each given only its role's rights (docs/security.md).
+    #[arg(long, value_name = "FILE")]
+    pub users: Option<PathBuf>,
+    /// With --users: the run the rights are on (default: every run).
+    #[arg(long, requires = "users")]
+    pub run: Option<String>,
+    /// With --users: the Zenoh ids of routers this one connects to (`--connect`), which
+    /// carry everything; comma-separated, empty for none. Routers log in where they
+    /// connect, so the one connected to is known here only by its id (its `--zid`).
+    #[arg(long, value_name = "ZID,...", value_delimiter = ',', requires = "users")]
+    pub upstream_id: Vec<String>,
+    /// This router's Zenoh id, in hex (default: a random one; empty for the default).
+    #[arg(long, value_name = "HEX")]
+    pub zid: Option<String>,
+    /// Listen beyond loopback without --users: anyone who reaches this router can then
+    /// stop, feed or read every run on it.
+    #[arg(long, conflicts_with = "users")]
+    pub open: bool,
+    #[command(flatten)]
+    pub connection: Connection,
 }
 
 /// What `recall health` looks for.
@@ -375,7 +398,7 @@ impl Cli {
     /// Role processes log what they do; `train` keeps its progress bar clean.
     pub fn default_log_filter(&self) -> &'static str {
         match self.command {
-            Command::Router { .. } | Command::Role(_) | Command::Env(EnvCommand::Serve { .. }) => {
+            Command::Router(_) | Command::Role(_) | Command::Env(EnvCommand::Serve { .. }) => {
                 "recall=info,recall_node=info,warn"
             }
             // A health check says yes or no; its answer is the exit status and one line.
@@ -388,7 +411,7 @@ impl Cli {
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Train(args) => commands::train::run(args),
-        Command::Router { connection } => commands::roles::router(&connection),
+        Command::Router(args) => commands::roles::router(&args),
         Command::Role(role) => commands::roles::run(role),
         Command::Health { role, run, here, timeout, connection } => {
             commands::health::run(role, run.as_deref(), here, timeout, &connection)

@@ -4,24 +4,33 @@
 
 mod cli;
 mod commands;
+mod denials;
 
 use std::io::IsTerminal;
 
 use clap::Parser;
+use tracing_subscriber::Layer;
+use tracing_subscriber::layer::SubscriberExt;
+use tracing_subscriber::util::SubscriberInitExt;
 
 fn main() -> std::process::ExitCode {
     matrix_products_on_one_thread();
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     keep_tensor_buffers_on_the_heap();
     let cli = cli::Cli::parse();
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| cli.default_log_filter().into()),
-        )
+    let filter =
+        tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| cli.default_log_filter().into());
+    let log = tracing_subscriber::fmt::layer()
         .with_writer(std::io::stderr)
         // Colour codes only for a terminal: logs of role processes often go to files.
         .with_ansi(std::io::stderr().is_terminal())
-        .init();
+        .with_filter(filter);
+    let logging = tracing_subscriber::registry().with(log);
+    if matches!(cli.command, cli::Command::Router(_)) {
+        logging.with(denials::layer()).init();
+    } else {
+        logging.init();
+    }
     match cli::run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         // `recall watch | head` and the like: the reader has all it wanted.

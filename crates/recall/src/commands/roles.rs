@@ -6,32 +6,83 @@
 //! (an error that names what it waited for). A learner stopped by a signal stops alone,
 //! so a restarted one carries on with the same run.
 //!
+//! `recall router --users FILE` requires credentials and gives each role's user only its
+//! rights ([`access`]); a router listening beyond loopback without it refuses to start
+//! unless told `--open`.
+//!
 //! Replicas started with the same command line (scaled containers) tell themselves apart
 //! by their host and process: an env server or actor given no id is named
 //! `<role>-<host>-<pid>`.
 
-use anyhow::Context;
+use std::path::Path;
+
+use anyhow::{Context, bail};
 use recall_config::RunConfig;
 use recall_node::recorder::{FirstEpoch, LearnerDone};
-use recall_node::{Connection, Mode, RunContext, StopSignal, actor, env_server, evaluator, learner, recorder, replay};
+use recall_node::{Mode, RunContext, StopSignal, access, actor, env_server, evaluator, learner, recorder, replay};
 use recall_train::RunDir;
-use tracing::info;
+use tracing::{info, warn};
 use zenoh::Wait;
 
-use crate::cli::{RoleArgs, RoleCommand};
+use crate::cli::{RoleArgs, RoleCommand, RouterArgs};
 use crate::commands::shutdown;
 use crate::commands::train::{QuietLog, key_safe};
 
-pub fn router(connection: &Connection) -> anyhow::Result<()> {
-    let session = connection.open(Mode::Router)?;
+pub fn router(args: &RouterArgs) -> anyhow::Result<()> {
+    let connection = &args.connection;
+    let mut config = connection.zenoh_config(Mode::Router)?;
+    if let Some(zid) = args.zid.as_deref().filter(|z| !z.is_empty()) {
+        config.insert_json5("id", &serde_json::to_string(zid)?).map_err(|e| anyhow::anyhow!("--zid {zid}: {e}"))?;
+    }
+    let upstream: Vec<String> = args.upstream_id.iter().filter(|z| !z.is_empty()).cloned().collect();
+    match &args.users {
+        Some(users) => secure(&mut config, users, args.run.as_deref(), &upstream)?,
+        None if !args.open && !connection.listen.iter().all(|e| on_loopback(e)) => bail!(
+            "refusing to listen on {} without --users: anyone who reaches it could stop, feed or read every \
+             run (docs/security.md); give --users FILE, or --open if that is what you want",
+            connection.listen.join(", ")
+        ),
+        None => {}
+    }
+    let session = zenoh::open(config).wait().map_err(|e| anyhow::anyhow!("starting the router: {e}"))?;
     let stop = StopSignal::default();
     shutdown::on_stop_signal(stop.clone());
-    info!(zid = %session.zid(), listen = ?connection.listen, "router up");
+    info!(zid = %session.zid(), listen = ?connection.listen, secured = args.users.is_some(), "router up");
     eprintln!("router up");
     while !stop.is_stopped() {
         std::thread::sleep(std::time::Duration::from_millis(100));
     }
     session.close().wait().map_err(|e| anyhow::anyhow!("closing the router: {e}"))
+}
+
+/// Requires the users of `users` (a Zenoh user-password dictionary) and gives each the
+/// rights of its role ([`access`]), on `run` or on every run, and the routers of ids
+/// `upstream` everything.
+fn secure(config: &mut zenoh::Config, users: &Path, run: Option<&str>, upstream: &[String]) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(users)
+        .map_err(|e| anyhow::anyhow!("--users {}: cannot read it: {e}", users.display()))?;
+    for (n, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let Some((user, _)) = line.split_once(':') else {
+            bail!("--users {} line {}: expected USER:PASSWORD", users.display(), n + 1);
+        };
+        if !access::users().any(|known| known == user) {
+            warn!(user, "--users names a user with no role: it may log in but do nothing");
+        }
+    }
+    let dictionary = serde_json::to_string(&users.display().to_string())?;
+    config
+        .insert_json5("transport/auth/usrpwd/dictionary_file", &dictionary)
+        .map_err(|e| anyhow::anyhow!("--users: {e}"))?;
+    config
+        .insert_json5("access_control", &access::access_control(run, upstream).to_string())
+        .map_err(|e| anyhow::anyhow!("the generated access control: {e}"))
+}
+
+/// Whether a `--listen` endpoint only takes connections from this host.
+fn on_loopback(endpoint: &str) -> bool {
+    let address = endpoint.split_once('/').map_or(endpoint, |(_, address)| address);
+    let host = address.rsplit_once(':').map_or(address, |(host, _)| host);
+    host == "localhost" || host == "[::1]" || host.parse::<std::net::Ipv4Addr>().is_ok_and(|ip| ip.is_loopback())
 }
 
 pub fn serve_env(args: &RoleArgs, id: Option<&str>, instances: usize) -> anyhow::Result<()> {
@@ -100,7 +151,7 @@ pub fn run(command: RoleCommand) -> anyhow::Result<()> {
 
 /// The learner and the run's recorder. It resumes when the run directory holds a
 /// checkpoint (unless `fresh`); when the run is over it tells every role to stop.
-fn learn(context: &RunContext, id: &str, path: &std::path::Path, fresh: bool) -> anyhow::Result<()> {
+fn learn(context: &RunContext, id: &str, path: &Path, fresh: bool) -> anyhow::Result<()> {
     let checkpoint = RunDir::checkpoint_path_in(path);
     let resume = !fresh && checkpoint.exists();
     let run_dir = if resume {

@@ -1,0 +1,211 @@
+//! Who may do what on a secured router: Zenoh's `access_control` for Recall's roles,
+//! generated from [`RIGHTS`] rather than written by hand. Each role logs in as the user
+//! of its name (`learner`, `replay`, `env`, `actor`, `evaluator`), an `operator` may stop
+//! a run, a `viewer` may only watch, and a `router` (another host's router) may carry
+//! everything. Anyone else is refused at session open, and a right not listed here is
+//! denied: the router's default is deny.
+//!
+//! Rights are on messages a role sends into the router (Zenoh's ingress flow). What it
+//! receives (egress) is only what it subscribed to, queried or declared a queryable for,
+//! so egress is allowed under the run's keys for every user the router knows.
+
+use serde_json::{Value, json};
+
+/// One right: the Zenoh message kinds a user may send on keys under `recall/<run>/`.
+pub struct Right {
+    pub messages: &'static [&'static str],
+    pub keys: &'static [&'static str],
+}
+
+const fn right(messages: &'static [&'static str], keys: &'static [&'static str]) -> Right {
+    Right { messages, keys }
+}
+
+const PUT: &[&str] = &["put"];
+const SUBSCRIBE: &[&str] = &["declare_subscriber"];
+const QUERY: &[&str] = &["query"];
+const ANSWER: &[&str] = &["declare_queryable", "reply"];
+const LOOK: &[&str] = &["liveliness_query", "declare_liveliness_subscriber"];
+const TOKEN: &[&str] = &["liveliness_token"];
+
+/// Every user's rights, by user name. Every role also hears `control`, looks at who is
+/// alive and announces itself ([`ROLE_BASICS`]).
+pub const RIGHTS: &[(&str, &[Right])] = &[
+    (
+        "env",
+        &[
+            right(ANSWER, &["env/claim"]),
+            right(SUBSCRIBE, &["env/*/action"]),
+            right(PUT, &["env/*/step", "metrics/env/*"]),
+            right(TOKEN, &["alive/env/*"]),
+        ],
+    ),
+    (
+        "actor",
+        &[
+            right(QUERY, &["env/claim", "params/latest"]),
+            right(PUT, &["env/*/action", "replay/insert", "metrics/actor/*"]),
+            right(SUBSCRIBE, &["env/*/step", "params/actor"]),
+            right(TOKEN, &["alive/actor/*"]),
+        ],
+    ),
+    (
+        "replay",
+        &[
+            right(SUBSCRIBE, &["replay/insert"]),
+            right(ANSWER, &["replay/sample"]),
+            right(PUT, &["metrics/replay/*"]),
+            right(TOKEN, &["alive/replay/*"]),
+        ],
+    ),
+    (
+        "learner",
+        &[
+            right(QUERY, &["replay/sample"]),
+            right(PUT, &["params/actor", "control", "metrics/learner/*", "metrics/recorder/*"]),
+            right(ANSWER, &["params/latest"]),
+            // The recorder: the run's progress table is made of every role's metrics.
+            right(SUBSCRIBE, &["metrics/**"]),
+            right(TOKEN, &["alive/learner/*"]),
+        ],
+    ),
+    (
+        "evaluator",
+        &[
+            right(SUBSCRIBE, &["params/actor", "metrics/replay/*"]),
+            right(QUERY, &["params/latest"]),
+            right(PUT, &["metrics/evaluator/*"]),
+            right(TOKEN, &["alive/evaluator/*"]),
+        ],
+    ),
+    ("operator", &[right(PUT, &["control"]), right(SUBSCRIBE, &["metrics/**"])]),
+    ("viewer", &[right(SUBSCRIBE, &["metrics/**"])]),
+];
+
+/// What every role does: hear `control`, look at who is alive (`recall health` too).
+const ROLE_BASICS: &[Right] = &[right(SUBSCRIBE, &["control"])];
+
+/// What every user does: look at who is alive.
+const EVERYONE: &[Right] = &[right(LOOK, &["alive/**"])];
+
+/// Every message kind Zenoh's access control knows.
+const ALL_MESSAGES: &[&str] = &[
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "declare_queryable",
+    "reply",
+    "liveliness_token",
+    "declare_liveliness_subscriber",
+    "liveliness_query",
+];
+
+/// The user another host's router logs in as; it may carry every message of every run.
+pub const ROUTER_USER: &str = "router";
+
+/// The users a secured router knows.
+pub fn users() -> impl Iterator<Item = &'static str> {
+    RIGHTS.iter().map(|(user, _)| *user).chain(std::iter::once(ROUTER_USER))
+}
+
+/// Everything `user` may send: its own rights and the ones every role or user has.
+fn rights_of(user: &str) -> Vec<&'static Right> {
+    match RIGHTS.iter().find(|(name, _)| *name == user) {
+        Some((_, own)) if matches!(user, "operator" | "viewer") => own.iter().chain(EVERYONE).collect(),
+        Some((_, own)) => own.iter().chain(ROLE_BASICS).chain(EVERYONE).collect(),
+        None => Vec::new(),
+    }
+}
+
+/// The router's `access_control` config: default deny, [`RIGHTS`] on the keys of `run`
+/// (every run when `None`). `upstream` are the Zenoh ids of routers this one connects to:
+/// they do not log in here (it logs in there), so only their id tells them apart.
+pub fn access_control(run: Option<&str>, upstream: &[String]) -> Value {
+    let root = format!("recall/{}", run.unwrap_or("*"));
+    let keys = |keys: &[&str]| -> Vec<String> { keys.iter().map(|k| format!("{root}/{k}")).collect() };
+    let (mut rules, mut subjects, mut policies) = (Vec::new(), Vec::new(), Vec::new());
+    for user in users() {
+        let mut ids = Vec::new();
+        for (i, right) in rights_of(user).iter().enumerate() {
+            let id = format!("{user}-{i}");
+            rules.push(json!({
+                "id": id, "permission": "allow", "flows": ["ingress"],
+                "messages": right.messages, "key_exprs": keys(right.keys),
+            }));
+            ids.push(id);
+        }
+        // What a user receives is what it asked for; a router carries everything.
+        let (id, flows) = if user == ROUTER_USER {
+            ("router-all".to_string(), json!(["ingress", "egress"]))
+        } else {
+            (format!("{user}-receives"), json!(["egress"]))
+        };
+        rules.push(json!({
+            "id": id, "permission": "allow", "flows": flows,
+            "messages": ALL_MESSAGES, "key_exprs": [format!("{root}/**")],
+        }));
+        ids.push(id);
+        subjects.push(json!({ "id": user, "usernames": [user] }));
+        policies.push(json!({ "id": user, "rules": ids, "subjects": [user] }));
+    }
+    if !upstream.is_empty() {
+        subjects.push(json!({ "id": "upstream", "zids": upstream }));
+        policies.push(json!({ "id": "upstream", "rules": ["router-all"], "subjects": ["upstream"] }));
+    }
+    json!({
+        "enabled": true,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    })
+}
+
+/// The rights as a Markdown table, one row per user (docs/security.md holds it).
+pub fn markdown() -> String {
+    let mut out = String::from("| user | may send, under `recall/<run>/` |\n| --- | --- |\n");
+    for user in users() {
+        let cells: Vec<String> = rights_of(user)
+            .iter()
+            .map(|r| {
+                let keys: Vec<String> = r.keys.iter().map(|k| format!("`{k}`")).collect();
+                format!("{} on {}", r.messages.join(", "), keys.join(", "))
+            })
+            .collect();
+        let cells =
+            if user == ROUTER_USER { "everything: another host's router".to_string() } else { cells.join("; ") };
+        out.push_str(&format!("| `{user}` | {cells} |\n"));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn zenoh_takes_the_generated_access_control() {
+        let mut config = zenoh::Config::default();
+        config.insert_json5("access_control", &access_control(Some("r1"), &["a1b2c3".into()]).to_string()).unwrap();
+        assert_eq!(config.get_json("access_control/default_permission").unwrap(), "\"deny\"");
+    }
+
+    #[test]
+    fn only_the_learner_publishes_parameters_and_only_an_operator_or_the_learner_stops_a_run() {
+        let may_put = |user: &str, key: &str| {
+            rights_of(user).iter().any(|r| r.messages.contains(&"put") && r.keys.contains(&key))
+        };
+        let puts_params: Vec<&str> = users().filter(|u| may_put(u, "params/actor")).collect();
+        assert_eq!(puts_params, ["learner"]);
+        let stops: Vec<&str> = users().filter(|u| may_put(u, "control")).collect();
+        assert_eq!(stops, ["learner", "operator"]);
+        assert!(rights_of("viewer").iter().all(|r| !r.messages.contains(&"put")), "a viewer puts nothing");
+    }
+
+    #[test]
+    fn docs_security_holds_the_table_of_rights() {
+        let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/security.md")).unwrap();
+        assert!(doc.contains(&markdown()), "docs/security.md must hold this table:\n{}", markdown());
+    }
+}
