@@ -575,6 +575,34 @@ fn client(endpoint: &str, login: Option<(&str, &str)>) -> zenoh::Result<zenoh::S
     zenoh::open(config).wait()
 }
 
+/// The arguments of `recall <name…>` as `user`, with `extra`.
+type RoleArgs<'a> = &'a dyn Fn(&str, &str, &[&str]) -> Vec<String>;
+
+/// A run's roles on a secured router, each as its own user with `role(name, user,
+/// extra)`'s arguments, once `watch` sees the actor act with the learner's parameters;
+/// returns the other roles, the learner and everyone's logs (the router's and watch's too).
+fn start_logged_in(
+    dir: &Path,
+    role: RoleArgs,
+    router: &Process,
+    watch: &Process,
+) -> (Vec<Process>, Process, Vec<Logs>) {
+    let runs = dir.join("runs").display().to_string();
+    let roles = vec![
+        Process::recall(dir, "env", &role("env serve", "env", &["--id", "env0"])),
+        Process::recall(dir, "replay", &role("replay", "replay", &[])),
+        Process::recall(dir, "evaluator", &role("evaluator", "evaluator", &[])),
+        Process::recall(dir, "actor0", &role("actor", "actor", &["--index", "0"])),
+    ];
+    let learner = Process::recall(dir, "learner", &role("learner", "learner", &["--runs-dir", &runs]));
+    let mut everyone: Vec<Logs> = roles.iter().map(Process::logs).collect();
+    everyone.extend([learner.logs(), router.logs(), watch.logs()]);
+    wait_for("the actor acts with the learner's parameters", Duration::from_secs(60), &everyone, || {
+        held_versions(&metrics(watch), "actor0") >= 1
+    });
+    (roles, learner, everyone)
+}
+
 /// A secured router (`--users`) and a run whose roles log in with their own credentials.
 /// Strangers and wrong passwords are refused at session open; with an actor's login, a
 /// stop on `control`, a forged parameter snapshot and an answer to `replay/sample` reach
@@ -635,19 +663,7 @@ fn a_secured_router_lets_each_user_do_only_its_roles_part() {
         python_with_zenoh().to_str().unwrap(),
         &[script.display().to_string(), endpoint.clone(), run.into(), "240".into(), viewer_file],
     );
-    let runs = dir.join("runs").display().to_string();
-    let mut roles = vec![
-        Process::recall(dir, "env", &role("env serve", "env", &["--id", "env0"])),
-        Process::recall(dir, "replay", &role("replay", "replay", &[])),
-        Process::recall(dir, "evaluator", &role("evaluator", "evaluator", &[])),
-        Process::recall(dir, "actor0", &role("actor", "actor", &["--index", "0"])),
-    ];
-    let mut learner = Process::recall(dir, "learner", &role("learner", "learner", &["--runs-dir", &runs]));
-    let mut everyone: Vec<Logs> = roles.iter().map(Process::logs).collect();
-    everyone.extend([learner.logs(), router.logs(), watch.logs()]);
-    wait_for("the actor acts with the learner's parameters", Duration::from_secs(60), &everyone, || {
-        held_versions(&metrics(&watch), "actor0") >= 2
-    });
+    let (mut roles, mut learner, everyone) = start_logged_in(dir, &role, &router, &watch);
 
     // An actor's login: it may hear parameters, not publish them.
     let intruder = client(&endpoint, Some(("actor", &password("actor")))).unwrap();
@@ -703,4 +719,135 @@ fn a_secured_router_lets_each_user_do_only_its_roles_part() {
     }
     intruder.close().wait().unwrap();
     viewer.close().wait().unwrap();
+}
+
+/// A client session over TLS trusting `ca`, showing the certificate of `cert_user` and
+/// logging in as `login_user` (each from `secrets`, as make-secrets.sh writes them).
+fn tls_client(
+    endpoint: &str,
+    ca: &Path,
+    secrets: &Path,
+    cert_user: Option<&str>,
+    login_user: &str,
+) -> zenoh::Result<zenoh::Session> {
+    let mut config = zenoh::Config::from_json5(&format!(
+        "{{ mode: 'client', connect: {{ endpoints: ['{endpoint}'] }}, scouting: {{ multicast: {{ enabled: false }} }} }}"
+    ))
+    .unwrap();
+    let set =
+        |config: &mut zenoh::Config, key: &str, value: String| config.insert_json5(key, &format!("{value:?}")).unwrap();
+    set(&mut config, "transport/link/tls/root_ca_certificate", ca.display().to_string());
+    if let Some(user) = cert_user {
+        config.insert_json5("transport/link/tls/enable_mtls", "true").unwrap();
+        set(
+            &mut config,
+            "transport/link/tls/connect_certificate",
+            secrets.join(format!("{user}.pem")).display().to_string(),
+        );
+        set(
+            &mut config,
+            "transport/link/tls/connect_private_key",
+            secrets.join(format!("{user}.key")).display().to_string(),
+        );
+    }
+    let login = std::fs::read_to_string(secrets.join(format!("{login_user}.cred"))).unwrap();
+    let (user, password) = login.trim().split_once(':').unwrap();
+    set(&mut config, "transport/auth/usrpwd/user", user.to_string());
+    set(&mut config, "transport/auth/usrpwd/password", password.to_string());
+    zenoh::open(config).wait()
+}
+
+/// The same roles over `tls/` endpoints, the router requiring mutual TLS. A client that
+/// does not trust the run's CA, or shows no certificate, is refused; one that shows the
+/// actor's certificate with the learner's login may not publish parameters (a role's
+/// rights need its login and its certificate); the run trains to its end.
+#[test]
+fn a_run_trains_over_mutual_tls_where_certificates_name_the_roles() {
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path();
+    let make_secrets = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy/make-secrets.sh");
+    let (secrets, strangers) = (dir.join("secrets"), dir.join("strangers"));
+    for out in [&secrets, &strangers] {
+        let made = Command::new("bash").arg(&make_secrets).arg("--out").arg(out).output().unwrap();
+        assert!(made.status.success(), "{}", String::from_utf8_lossy(&made.stderr));
+    }
+    let file = |user: &str, ext: &str| secrets.join(format!("{user}.{ext}")).display().to_string();
+    let tls = |user: &str| -> Vec<String> {
+        [
+            "--tls-ca".into(),
+            file("ca", "pem"),
+            "--tls-cert".into(),
+            file(user, "pem"),
+            "--tls-key".into(),
+            file(user, "key"),
+        ]
+        .into()
+    };
+    let run = "tls";
+    let endpoint = format!("tls/127.0.0.1:{}", free_port());
+    let mut router_args: Vec<String> =
+        ["router", "--listen", &endpoint, "--users", &file("users", "txt"), "--mtls"].map(String::from).into();
+    router_args.extend(tls("router"));
+    let router = Process::recall(dir, "router", &router_args);
+    std::thread::sleep(Duration::from_millis(800));
+
+    let ca = secrets.join("ca.pem");
+    assert!(
+        tls_client(&endpoint, &strangers.join("ca.pem"), &secrets, Some("viewer"), "viewer").is_err(),
+        "a client that does not trust the run's CA got in"
+    );
+    assert!(tls_client(&endpoint, &ca, &secrets, None, "viewer").is_err(), "a client without a certificate got in");
+    assert!(
+        tls_client(&endpoint, &ca, &strangers, Some("viewer"), "viewer").is_err(),
+        "a certificate from another CA got in"
+    );
+
+    let sets = [
+        "task=\"Pendulum\"",
+        "algo.name=\"td3\"",
+        "network.mlp=[32, 32]",
+        "train.schedule=\"async\"",
+        "train.total_steps=6000",
+        "train.start_steps=500",
+        "train.update_after=500",
+        "train.steps_per_epoch=2000",
+        "train.test_episodes=1",
+        "replay.samples_per_insert=0.05",
+    ];
+    let role = |name: &str, user: &str, extra: &[&str]| {
+        let mut args = role_args(name, run, &endpoint, &sets, extra);
+        args.extend(["--credentials".to_string(), file(user, "cred")]);
+        args.extend(tls(user));
+        args
+    };
+    let mut watch_args: Vec<String> =
+        ["watch", "--run", run, "--json", "--connect", &endpoint].map(String::from).into();
+    watch_args.extend(["--credentials".to_string(), file("viewer", "cred")]);
+    watch_args.extend(tls("viewer"));
+    let watch = Process::recall(dir, "watch", &watch_args);
+    let (mut roles, mut learner, _) = start_logged_in(dir, &role, &router, &watch);
+    // The actor's certificate with the learner's password: neither identity holds.
+    let mixed = tls_client(&endpoint, &ca, &secrets, Some("actor"), "learner").unwrap();
+    let keys = Keys::new(run).unwrap();
+    let forged = ParamSnapshot { version: u64::MAX, updates: 0, safetensors: Vec::new() };
+    mixed.put(keys.params(), encode(&forged)).wait().unwrap();
+    learner.finishes(Duration::from_secs(180));
+    for process in &mut roles {
+        process.finishes(Duration::from_secs(30));
+    }
+    let all = metrics(&watch);
+    assert!(all.iter().any(|m| m["kind"] == "test"), "the run over TLS was never tested");
+    assert_eq!(
+        field(newest(&all, "actor", "actor0"), "rejected"),
+        0,
+        "the mixed identity's snapshot reached the actor"
+    );
+    let progress = std::fs::read_to_string(dir.join("runs").join(run).join("progress.txt")).unwrap();
+    assert_eq!(progress.lines().count(), 1 + 3, "{progress}");
+    let router_log = std::fs::read_to_string(&router.stderr).unwrap();
+    assert!(
+        router_log.lines().any(|l| l.contains("denied:") && l.contains(&keys.params())),
+        "the router did not log the mixed identity's denied snapshot:\n{router_log}"
+    );
+    mixed.close().wait().unwrap();
 }

@@ -118,10 +118,21 @@ fn rights_of(user: &str) -> Vec<&'static Right> {
     }
 }
 
+/// How a secured router tells who a session is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Identity {
+    /// By its login.
+    Login,
+    /// By its login and its certificate's common name, which must both be the user's
+    /// (mutual TLS): a stolen certificate or a stolen password alone is worth nothing.
+    LoginAndCertificate,
+}
+
 /// The router's `access_control` config: default deny, [`RIGHTS`] on the keys of `run`
 /// (every run when `None`). `upstream` are the Zenoh ids of routers this one connects to:
-/// they do not log in here (it logs in there), so only their id tells them apart.
-pub fn access_control(run: Option<&str>, upstream: &[String]) -> Value {
+/// they do not log in here (it logs in there), so without certificates only their id
+/// tells them apart; under mutual TLS their certificate (common name `router`) does.
+pub fn access_control(run: Option<&str>, identity: Identity, upstream: &[String]) -> Value {
     let root = format!("recall/{}", run.unwrap_or("*"));
     let keys = |keys: &[&str]| -> Vec<String> { keys.iter().map(|k| format!("{root}/{k}")).collect() };
     let (mut rules, mut subjects, mut policies) = (Vec::new(), Vec::new(), Vec::new());
@@ -146,13 +157,30 @@ pub fn access_control(run: Option<&str>, upstream: &[String]) -> Value {
             "messages": ALL_MESSAGES, "key_exprs": [format!("{root}/**")],
         }));
         ids.push(id);
-        subjects.push(json!({ "id": user, "usernames": [user] }));
+        subjects.push(match identity {
+            Identity::Login => json!({ "id": user, "usernames": [user] }),
+            Identity::LoginAndCertificate => json!({ "id": user, "usernames": [user], "cert_common_names": [user] }),
+        });
         policies.push(json!({ "id": user, "rules": ids, "subjects": [user] }));
     }
-    if !upstream.is_empty() {
-        subjects.push(json!({ "id": "upstream", "zids": upstream }));
+    let upstream = match identity {
+        Identity::Login if upstream.is_empty() => None,
+        Identity::Login => Some(json!({ "id": "upstream", "zids": upstream })),
+        Identity::LoginAndCertificate => Some(json!({ "id": "upstream", "cert_common_names": [ROUTER_USER] })),
+    };
+    if let Some(subject) = upstream {
+        subjects.push(subject);
         policies.push(json!({ "id": "upstream", "rules": ["router-all"], "subjects": ["upstream"] }));
     }
+    // Every session, so that Zenoh decides (and logs) even for one that matches no user,
+    // as a login with another role's certificate: it is denied all, and a user's own
+    // rights still win, as any allowing subject does.
+    rules.push(json!({
+        "id": "anyone-denied", "permission": "deny", "flows": ["ingress"],
+        "messages": ALL_MESSAGES, "key_exprs": ["recall/**"],
+    }));
+    subjects.push(json!({ "id": "anyone", "link_protocols": ["tcp", "tls"] }));
+    policies.push(json!({ "id": "anyone", "rules": ["anyone-denied"], "subjects": ["anyone"] }));
     json!({
         "enabled": true,
         "default_permission": "deny",
@@ -187,8 +215,11 @@ mod tests {
     #[test]
     fn zenoh_takes_the_generated_access_control() {
         let mut config = zenoh::Config::default();
-        config.insert_json5("access_control", &access_control(Some("r1"), &["a1b2c3".into()]).to_string()).unwrap();
-        assert_eq!(config.get_json("access_control/default_permission").unwrap(), "\"deny\"");
+        for identity in [Identity::Login, Identity::LoginAndCertificate] {
+            let acl = access_control(Some("r1"), identity, &["a1b2c3".into()]).to_string();
+            config.insert_json5("access_control", &acl).unwrap();
+            assert_eq!(config.get_json("access_control/default_permission").unwrap(), "\"deny\"");
+        }
     }
 
     #[test]

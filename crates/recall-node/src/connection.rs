@@ -49,6 +49,17 @@ pub struct Connection {
     /// secured router as (docs/security.md). Never on the command line, where `ps` shows it.
     #[arg(long, value_name = "FILE")]
     pub credentials: Option<PathBuf>,
+    /// For `tls/` endpoints: the certificate authority (PEM) whose certificates this
+    /// process trusts.
+    #[arg(long, value_name = "FILE")]
+    pub tls_ca: Option<PathBuf>,
+    /// For `tls/` endpoints: this process's certificate (PEM), shown to whoever it meets;
+    /// a router under `--mtls` reads the role from its common name.
+    #[arg(long, value_name = "FILE", requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+    /// The private key (PEM) of `--tls-cert`.
+    #[arg(long, value_name = "FILE", requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
 }
 
 impl Connection {
@@ -94,6 +105,21 @@ impl Connection {
             let (user, password) = read_credentials(path)?;
             insert(&mut config, "transport/auth/usrpwd/user", serde_json::to_string(&user)?, "--credentials")?;
             insert(&mut config, "transport/auth/usrpwd/password", serde_json::to_string(&password)?, "--credentials")?;
+        }
+        let path = |p: &PathBuf| serde_json::to_string(&p.display().to_string());
+        if let Some(ca) = &self.tls_ca {
+            insert(&mut config, "transport/link/tls/root_ca_certificate", path(ca)?, "--tls-ca")?;
+        }
+        if let (Some(cert), Some(key)) = (&self.tls_cert, &self.tls_key) {
+            for side in ["listen", "connect"] {
+                insert(&mut config, &format!("transport/link/tls/{side}_certificate"), path(cert)?, "--tls-cert")?;
+                insert(&mut config, &format!("transport/link/tls/{side}_private_key"), path(key)?, "--tls-key")?;
+            }
+            // Zenoh shows a client's certificate only under its mutual-TLS switch; whether a
+            // router asks for one is the router's `--mtls`.
+            if mode != Mode::Router {
+                insert(&mut config, "transport/link/tls/enable_mtls", "true".into(), "--tls-cert")?;
+            }
         }
         for item in &self.cfg {
             let Some((key, value)) = item.split_once(':') else {

@@ -85,6 +85,10 @@ pub struct RouterArgs {
     /// connect, so the one connected to is known here only by its id (its `--zid`).
     #[arg(long, value_name = "ZID,...", value_delimiter = ',', requires = "users")]
     pub upstream_id: Vec<String>,
+    /// With --users and `tls/` endpoints: require every session's certificate (mutual TLS),
+    /// and give a user its rights only when its certificate's common name is its name.
+    #[arg(long, requires_all = ["users", "tls_cert"])]
+    pub mtls: bool,
     /// This router's Zenoh id, in hex (default: a random one; empty for the default).
     #[arg(long, value_name = "HEX")]
     pub zid: Option<String>,
@@ -284,6 +288,15 @@ pub enum BenchCommand {
         #[arg(long, default_value_t = 4)]
         actors: usize,
     },
+    /// Actor ↔ env step exchange through a router: open, with logins, and with logins over
+    /// mutual TLS.
+    SecureStep {
+        #[arg(long, default_value_t = 5000)]
+        steps: usize,
+        /// The folder `deploy/make-secrets.sh --out DIR` wrote.
+        #[arg(long, value_name = "DIR")]
+        secrets: PathBuf,
+    },
     /// From publishing a parameter snapshot to the last listener process holding it.
     Broadcast {
         #[arg(long, default_value_t = 8)]
@@ -347,6 +360,7 @@ pub struct TrainArgs {
 }
 
 #[derive(Debug, Subcommand)]
+#[allow(clippy::large_enum_variant, reason = "parsed once, at start")]
 pub enum EnvCommand {
     /// The simulator-env role: serve instances of the run's task to actors over Zenoh.
     Serve {
@@ -427,6 +441,9 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(BenchCommand::Learner { seconds, case: None, .. }) => commands::bench::learner(seconds),
         Command::Bench(BenchCommand::Step { steps }) => commands::bench_net::step(steps),
         Command::Bench(BenchCommand::Replay { seconds, actors }) => commands::bench_net::replay(seconds, actors),
+        Command::Bench(BenchCommand::SecureStep { steps, secrets }) => {
+            commands::bench_net::secure_step(steps, &secrets)
+        }
         Command::Bench(BenchCommand::Broadcast { listeners, rounds }) => {
             commands::bench_net::broadcast(listeners, rounds)
         }

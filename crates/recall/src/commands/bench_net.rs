@@ -10,7 +10,9 @@
 //! - broadcast: from publishing a parameter snapshot to the last of 8 listeners holding
 //!   the policy built from it;
 //! - end-to-end: environment steps per second of `recall train` on Pendulum with 1 and 2
-//!   actors, and the learner's share of time spent waiting for batches.
+//!   actors, and the learner's share of time spent waiting for batches;
+//! - secure-step: the same step exchange through a router, open, requiring logins, and
+//!   requiring logins over mutual TLS, two interleaved rounds in one run.
 
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
@@ -102,6 +104,86 @@ pub fn step(steps: usize) -> anyhow::Result<()> {
     println!("ratio of medians: {:.2}", rm / zm);
     drop(env);
     context.session.close().wait().map_err(|e| anyhow::anyhow!("{e}"))
+}
+
+/// How `secure_step` reaches its router.
+#[derive(Clone, Copy)]
+enum Guard {
+    Open,
+    Login,
+    LoginOverMutualTls,
+}
+
+pub fn secure_step(steps: usize, secrets: &std::path::Path) -> anyhow::Result<()> {
+    let file = |name: &str| secrets.join(name).display().to_string();
+    if !secrets.join("users.txt").exists() || !secrets.join("ca.pem").exists() {
+        bail!(
+            "{} holds no users.txt and ca.pem: make it with `bash deploy/make-secrets.sh --out DIR`",
+            secrets.display()
+        );
+    }
+    println!("| router | median µs | p99 µs |");
+    println!("| --- | --- | --- |");
+    for round in 0..2 {
+        for guard in [Guard::Open, Guard::Login, Guard::LoginOverMutualTls] {
+            let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+            let scheme = if matches!(guard, Guard::LoginOverMutualTls) { "tls" } else { "tcp" };
+            let endpoint = format!("{scheme}/127.0.0.1:{port}");
+            let login = |user: &str| -> Vec<String> {
+                let mut args = Vec::new();
+                if !matches!(guard, Guard::Open) {
+                    args.extend(["--credentials".into(), file(&format!("{user}.cred"))]);
+                }
+                if matches!(guard, Guard::LoginOverMutualTls) {
+                    args.extend(["--tls-ca".into(), file("ca.pem")]);
+                    args.extend(["--tls-cert".into(), file(&format!("{user}.pem"))]);
+                    args.extend(["--tls-key".into(), file(&format!("{user}.key"))]);
+                }
+                args
+            };
+            let mut router: Vec<String> = ["router", "--listen", &endpoint].map(String::from).into();
+            match guard {
+                Guard::Open => {}
+                Guard::Login => router.extend(["--users".into(), file("users.txt")]),
+                Guard::LoginOverMutualTls => {
+                    router.extend(["--users".into(), file("users.txt"), "--mtls".into()]);
+                    router.extend(login("router").into_iter().skip(2));
+                }
+            }
+            let _router = spawn(&router)?;
+            std::thread::sleep(Duration::from_millis(500));
+            let run = "bench-secure-step";
+            let mut env: Vec<String> = ["env", "serve", "--run", run, "--connect", &endpoint].map(String::from).into();
+            env.extend(["--set".into(), "task=\"Pendulum\"".into()]);
+            env.extend(login("env"));
+            let _env = spawn(&env)?;
+            let mut actor = Connection { connect: vec![endpoint.clone()], ..Connection::default() };
+            if !matches!(guard, Guard::Open) {
+                actor.credentials = Some(secrets.join("actor.cred"));
+            }
+            if matches!(guard, Guard::LoginOverMutualTls) {
+                actor.tls_ca = Some(secrets.join("ca.pem"));
+                (actor.tls_cert, actor.tls_key) = (Some(secrets.join("actor.pem")), Some(secrets.join("actor.key")));
+            }
+            let session = actor.open(Mode::Peer)?;
+            let context = RunContext::new(session, run, config("Pendulum", &[])?, StopSignal::default())?;
+            wait_until_alive(&context, &[Role::Env]);
+            let rejections = Arc::new(Rejections::default());
+            let claim =
+                claim_instance(&context, "actor", &rejections)?.context("the env server offered no instance")?;
+            let mut remote = RemoteEnv::new(&context, "actor", claim, rejections)?;
+            let (median, p99) = quantiles(remote_steps(&mut remote, steps)?);
+            let name = match guard {
+                Guard::Open => "open (tcp)",
+                Guard::Login => "logins (tcp, --users)",
+                Guard::LoginOverMutualTls => "logins over mutual TLS (tls, --users --mtls)",
+            };
+            println!("| {name}, round {} | {median:.0} | {p99:.0} |", round + 1);
+            drop(remote);
+            context.session.close().wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+        }
+    }
+    Ok(())
 }
 
 fn remote_steps(env: &mut RemoteEnv, steps: usize) -> anyhow::Result<Vec<Duration>> {

@@ -18,6 +18,7 @@ use std::path::Path;
 
 use anyhow::{Context, bail};
 use recall_config::RunConfig;
+use recall_node::access::Identity;
 use recall_node::recorder::{FirstEpoch, LearnerDone};
 use recall_node::{Mode, RunContext, StopSignal, access, actor, env_server, evaluator, learner, recorder, replay};
 use recall_train::RunDir;
@@ -36,7 +37,10 @@ pub fn router(args: &RouterArgs) -> anyhow::Result<()> {
     }
     let upstream: Vec<String> = args.upstream_id.iter().filter(|z| !z.is_empty()).cloned().collect();
     match &args.users {
-        Some(users) => secure(&mut config, users, args.run.as_deref(), &upstream)?,
+        Some(users) => {
+            let identity = if args.mtls { Identity::LoginAndCertificate } else { Identity::Login };
+            secure(&mut config, users, args.run.as_deref(), identity, &upstream)?
+        }
         None if !args.open && !connection.listen.iter().all(|e| on_loopback(e)) => bail!(
             "refusing to listen on {} without --users: anyone who reaches it could stop, feed or read every \
              run (docs/security.md); give --users FILE, or --open if that is what you want",
@@ -58,7 +62,13 @@ pub fn router(args: &RouterArgs) -> anyhow::Result<()> {
 /// Requires the users of `users` (a Zenoh user-password dictionary) and gives each the
 /// rights of its role ([`access`]), on `run` or on every run, and the routers of ids
 /// `upstream` everything.
-fn secure(config: &mut zenoh::Config, users: &Path, run: Option<&str>, upstream: &[String]) -> anyhow::Result<()> {
+fn secure(
+    config: &mut zenoh::Config,
+    users: &Path,
+    run: Option<&str>,
+    identity: Identity,
+    upstream: &[String],
+) -> anyhow::Result<()> {
     let text = std::fs::read_to_string(users)
         .map_err(|e| anyhow::anyhow!("--users {}: cannot read it: {e}", users.display()))?;
     for (n, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
@@ -74,7 +84,10 @@ fn secure(config: &mut zenoh::Config, users: &Path, run: Option<&str>, upstream:
         .insert_json5("transport/auth/usrpwd/dictionary_file", &dictionary)
         .map_err(|e| anyhow::anyhow!("--users: {e}"))?;
     config
-        .insert_json5("access_control", &access::access_control(run, upstream).to_string())
+        .insert_json5("transport/link/tls/enable_mtls", &(identity == Identity::LoginAndCertificate).to_string())
+        .map_err(|e| anyhow::anyhow!("--mtls: {e}"))?;
+    config
+        .insert_json5("access_control", &access::access_control(run, identity, upstream).to_string())
         .map_err(|e| anyhow::anyhow!("the generated access control: {e}"))
 }
 
