@@ -484,11 +484,23 @@ fn all_in_one_listens_for_outside_watchers() {
         "watch",
         &["watch", "--run", "watched", "--mode", "client", "--connect", &endpoint].map(String::from),
     );
+    // A watcher may only watch: its stop and its forged snapshot reach no role.
+    let outsider = client(&endpoint, None).unwrap();
+    let keys = Keys::new("watched").unwrap();
+    outsider.put(keys.control(), encode(&Control::Stop { reason: "a watcher says stop".into() })).wait().unwrap();
+    let forged = ParamSnapshot { version: u64::MAX, updates: 0, safetensors: Vec::new() };
+    outsider.put(keys.params(), encode(&forged)).wait().unwrap();
     train.finishes(Duration::from_secs(180));
     watch.finishes(Duration::from_secs(20));
     let printed = std::fs::read_to_string(&watch.stdout).unwrap();
     assert!(printed.lines().any(|l| l.starts_with("evaluator/evaluator0 test")), "{printed}");
     assert!(printed.lines().any(|l| l.starts_with("recorder/recorder0 finished")), "{printed}");
+    let log = std::fs::read_to_string(&train.stderr).unwrap();
+    assert!(!log.contains("says stop"), "the run obeyed a watcher's stop:\n{log}");
+    let rows = std::fs::read_to_string(dir.join("runs/watched/progress.txt")).unwrap();
+    assert_eq!(rows.lines().count(), 1 + 3, "the run went to its end:\n{rows}");
+    assert!(printed.lines().all(|l| !l.contains("rejected=1")), "the forged snapshot reached an actor:\n{printed}");
+    outsider.close().wait().unwrap();
 }
 
 /// The commands of the README's "Distributed runs over Zenoh" block, each split into its

@@ -190,6 +190,33 @@ pub fn access_control(run: Option<&str>, identity: Identity, upstream: &[String]
     })
 }
 
+/// What an outside session may do on `recall train --listen`: watch the run's metrics and
+/// who is alive, nothing else. The run's own roles share the process's session, which
+/// access control does not stand between.
+pub fn watch_only(run: &str) -> Value {
+    let root = format!("recall/{run}");
+    json!({
+        "enabled": true,
+        "default_permission": "deny",
+        "rules": [
+            {
+                "id": "watch", "permission": "allow", "flows": ["ingress"],
+                "messages": ["declare_subscriber"], "key_exprs": [format!("{root}/metrics/**")],
+            },
+            {
+                "id": "look", "permission": "allow", "flows": ["ingress"],
+                "messages": LOOK, "key_exprs": [format!("{root}/alive/**")],
+            },
+            {
+                "id": "receive", "permission": "allow", "flows": ["egress"],
+                "messages": ALL_MESSAGES, "key_exprs": [format!("{root}/metrics/**"), format!("{root}/alive/**")],
+            },
+        ],
+        "subjects": [{ "id": "anyone", "link_protocols": ["tcp", "tls"] }],
+        "policies": [{ "id": "watchers", "rules": ["watch", "look", "receive"], "subjects": ["anyone"] }],
+    })
+}
+
 /// The rights as a Markdown table, one row per user (docs/security.md holds it).
 pub fn markdown() -> String {
     let mut out = String::from("| user | may send, under `recall/<run>/` |\n| --- | --- |\n");
@@ -220,6 +247,13 @@ mod tests {
             config.insert_json5("access_control", &acl).unwrap();
             assert_eq!(config.get_json("access_control/default_permission").unwrap(), "\"deny\"");
         }
+    }
+
+    #[test]
+    fn zenoh_takes_the_watchers_access_control() {
+        let mut config = zenoh::Config::default();
+        config.insert_json5("access_control", &watch_only("r1").to_string()).unwrap();
+        assert_eq!(config.get_json("access_control/enabled").unwrap(), "true");
     }
 
     #[test]

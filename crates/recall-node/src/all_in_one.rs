@@ -1,6 +1,7 @@
 //! `recall train`: every role as a thread of one process on one Zenoh session (local
-//! delivery; nothing leaves the process unless `--listen` is given). The roles are the
-//! same code as in separate processes. This thread records the run, and stops every
+//! delivery; nothing leaves the process unless `--listen` is given, and then only the
+//! run's metrics and who is alive, to whoever connects: [`access::watch_only`]). The roles
+//! are the same code as in separate processes. This thread records the run, and stops every
 //! role when the last epoch is written or one of them fails.
 
 use std::thread::{Scope, ScopedJoinHandle};
@@ -15,7 +16,7 @@ use zenoh::Wait;
 use crate::connection::{Connection, Mode};
 use crate::recorder::{FirstEpoch, LearnerDone};
 use crate::wire::{Role, RunContext, StopSignal, zenoh_error};
-use crate::{actor, env_server, evaluator, learner, recorder, replay};
+use crate::{access, actor, env_server, evaluator, learner, recorder, replay};
 
 /// Where the embedded run listens for outside subscribers (none by default).
 pub struct Embedded {
@@ -30,7 +31,13 @@ pub fn train(
     stop: StopSignal,
     observer: &mut dyn Observer,
 ) -> anyhow::Result<Vec<EpochRecord>> {
-    let session = Connection::embedded(embedded.listen.clone()).open(Mode::Peer)?;
+    let mut zenoh_config = Connection::embedded(embedded.listen.clone()).zenoh_config(Mode::Peer)?;
+    if !embedded.listen.is_empty() {
+        zenoh_config
+            .insert_json5("access_control", &access::watch_only(&embedded.run).to_string())
+            .map_err(|e| anyhow::anyhow!("the watchers' access control: {e}"))?;
+    }
+    let session = zenoh::open(zenoh_config).wait().map_err(zenoh_error)?;
     let context = RunContext::new(session, &embedded.run, config, stop)?;
     let checkpoint = run_dir.as_ref().map(RunDir::checkpoint_path);
     let actors = context.config.node.actors as u64;
