@@ -50,8 +50,12 @@ services:
   replay:
     <<: *role
     secrets: [replay]
-    command: ["replay", "/etc/recall/run.toml", "--run", "${RECALL_RUN:-r1}",
+    command: ["replay", "/etc/recall/run.toml", "--run", "${RECALL_RUN:-r1}", "--data", "/data",
               "--connect", "tcp/router:7447", "--credentials", "/run/secrets/replay"]
+    volumes:
+      - ${RECALL_CONFIG:-../configs/distributed.toml}:/etc/recall/run.toml:ro
+      - replay-data:/data
+    stop_grace_period: 60s
     networks: [core]
     depends_on:
       router:
@@ -115,3 +119,6 @@ networks:
   core: {}
   edge: {}
   wan: {}
+
+volumes:
+  replay-data: {}

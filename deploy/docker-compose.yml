@@ -6,7 +6,8 @@
 # Every replica of a service runs the same command: env servers and actors name
 # themselves after their container, and actors claim free environment instances, so
 # scaling up or down, before or during a run, needs no other change. The learner resumes
-# the run from its checkpoint when the run directory holds one. The router requires
+# the run from its checkpoint when the run directory holds one, and the replay server
+# reloads its snapshot and journal from the volume replay-data. The router requires
 # credentials and gives each role's user only that role's rights; each service logs in
 # with its own secret from deploy/secrets/ (made by make-secrets.sh, never committed).
 #
@@ -64,8 +65,13 @@ services:
   replay:
     <<: *role
     secrets: [replay]
-    command: ["replay", "/etc/recall/run.toml", "--run", "${RECALL_RUN:-r1}",
+    command: ["replay", "/etc/recall/run.toml", "--run", "${RECALL_RUN:-r1}", "--data", "/data",
               "--connect", "tcp/router:7447", "--credentials", "/run/secrets/replay"]
+    volumes:
+      - ${RECALL_CONFIG:-../configs/distributed.toml}:/etc/recall/run.toml:ro
+      - replay-data:/data
+    # Time to write the last snapshot after SIGTERM.
+    stop_grace_period: 60s
     healthcheck:
       <<: *health
       test: ["CMD", "/usr/local/bin/recall", "health", "--role", "replay", "--run", "${RECALL_RUN:-r1}",
@@ -128,3 +134,6 @@ secrets:
 
 networks:
   recall: {}
+
+volumes:
+  replay-data: {}

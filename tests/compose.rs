@@ -11,10 +11,11 @@ use std::fs::File;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
-use std::sync::{Mutex, MutexGuard, OnceLock};
+use std::sync::{Arc, Mutex, MutexGuard, OnceLock};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
+use zenoh::Wait;
 
 const RECALL: &str = env!("CARGO_BIN_EXE_recall");
 const IMAGE: &str = "recall:test";
@@ -394,6 +395,79 @@ fn a_restarted_learner_resumes_from_its_checkpoint() {
     assert_eq!(Deployment::last_row_steps(&progress), 40_000.0, "{progress}");
     let last = deployment.newest("finished").unwrap();
     assert!(last["updates"].as_u64().unwrap() >= (40_000 - 500) / 20, "{last}");
+}
+
+/// Every metric of the run from now on, heard on the host with the viewer's login: the
+/// test's own session, so it hears the roles' last words after `recall watch` has exited.
+fn listen_as_viewer(
+    deployment: &Deployment,
+) -> (zenoh::Session, zenoh::pubsub::Subscriber<()>, Arc<Mutex<Vec<Value>>>) {
+    let login = std::fs::read_to_string(deployment.credentials("viewer")).unwrap();
+    let (user, password) = login.trim().split_once(':').unwrap();
+    let mut config = zenoh::Config::from_json5(&format!(
+        "{{ mode: 'client', connect: {{ endpoints: ['{}'] }}, scouting: {{ multicast: {{ enabled: false }} }} }}",
+        deployment.endpoint()
+    ))
+    .unwrap();
+    config.insert_json5("transport/auth/usrpwd/user", &format!("\"{user}\"")).unwrap();
+    config.insert_json5("transport/auth/usrpwd/password", &format!("\"{password}\"")).unwrap();
+    let session = zenoh::open(config).wait().unwrap();
+    let all = Arc::new(Mutex::new(Vec::new()));
+    let sink = all.clone();
+    let subscriber = session
+        .declare_subscriber(format!("recall/{}/metrics/**", deployment.run))
+        .callback(move |sample| {
+            if let Ok(value) = serde_json::from_slice::<Value>(&sample.payload().to_bytes()) {
+                sink.lock().unwrap().push(value);
+            }
+        })
+        .wait()
+        .unwrap();
+    (session, subscriber, all)
+}
+
+#[test]
+fn a_stopped_and_started_replay_server_loses_nothing() {
+    let Some(_one) = docker_ready() else { return };
+    let deployment = Deployment::training("replay", 8_000);
+    let (session, _subscriber, all) = listen_as_viewer(&deployment);
+    deployment.compose(&["stop", "replay"]);
+    let stored_before = deployment.inserted();
+    std::thread::sleep(Duration::from_secs(3));
+    deployment.compose(&["start", "replay"]);
+    deployment.wait_until("the replay server reloads its snapshot", Duration::from_secs(60), || {
+        deployment.logs("replay").contains("loaded the replay snapshot")
+    });
+    let logs = deployment.logs("replay");
+    let line = logs.lines().find(|l| l.contains("loaded the replay snapshot")).unwrap();
+    let loaded: u64 =
+        line.split("inserted=").nth(1).unwrap().split(|c: char| !c.is_ascii_digit()).next().unwrap().parse().unwrap();
+    assert!(loaded >= stored_before, "{stored_before} were stored when it stopped; it loaded {line}");
+    let progress = deployment.finishes(Duration::from_secs(240));
+    assert_eq!(Deployment::last_row_steps(&progress), 40_000.0, "{progress}");
+    // The actors' last reports come after the run's end.
+    std::thread::sleep(Duration::from_secs(3));
+    let all = all.lock().unwrap();
+    let newest = |kind: &str, id: &str| all.iter().rev().find(|m| m["kind"] == kind && m["id"] == id).cloned();
+    let replay = all.iter().rev().find(|m| m["kind"] == "replay").cloned().unwrap();
+    let count = |m: &Value, name: &str| m[name].as_u64().unwrap_or_else(|| panic!("{name} in {m}"));
+    assert_eq!((count(&replay, "inserted"), count(&replay, "gaps")), (40_000, 0), "{replay}");
+    let actors: std::collections::BTreeSet<String> =
+        all.iter().filter(|m| m["kind"] == "actor").map(|m| m["id"].as_str().unwrap().to_string()).collect();
+    assert_eq!(actors.len(), 2, "{actors:?}");
+    let mut sent = 0;
+    for id in &actors {
+        let actor = newest("actor", id).unwrap();
+        assert_eq!((count(&actor, "unacked"), count(&actor, "dropped_unacked")), (0, 0), "{actor}");
+        sent += count(&actor, "sent");
+    }
+    assert_eq!(
+        sent,
+        40_000 + count(&replay, "over_budget"),
+        "every transition sent was stored once or beyond the budget"
+    );
+    drop(all);
+    session.close().wait().unwrap();
 }
 
 #[test]

@@ -3,7 +3,8 @@
 //! while `recall watch` and a Python client that no Recall code helps read the metrics.
 //! Mid-run one actor is killed with SIGKILL, garbage is published on two topics, and the
 //! env server is killed while a second one takes over. Another run kills its learner late
-//! and resumes it from its checkpoint. The README's commands are run as written. A run on
+//! and resumes it from its checkpoint, and a third kills its replay server, which reloads its
+//! snapshot and journal. The README's commands are run as written. A run on
 //! a secured router shows that strangers cannot log in and that a role's user can do
 //! nothing but its own part.
 
@@ -11,6 +12,7 @@ use std::fs::File;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use recall_proto::{Control, Keys, Metric, MetricBody, PROTOCOL_VERSION, ParamSnapshot, decode, encode};
@@ -438,6 +440,211 @@ fn a_restarted_learner_resumes_from_its_checkpoint() {
     session.close().wait().unwrap();
 }
 
+/// Every metric of `run` published from now on, as JSON, kept by a subscriber of the test.
+fn collect_metrics(session: &zenoh::Session, run: &str) -> (zenoh::pubsub::Subscriber<()>, Arc<Mutex<Vec<Value>>>) {
+    let all = Arc::new(Mutex::new(Vec::new()));
+    let sink = all.clone();
+    let subscriber = session
+        .declare_subscriber(Keys::new(run).unwrap().all_metrics())
+        .callback(move |sample| {
+            if let Ok(value) = serde_json::from_slice::<Value>(&sample.payload().to_bytes()) {
+                sink.lock().unwrap().push(value);
+            }
+        })
+        .wait()
+        .unwrap();
+    (subscriber, all)
+}
+
+/// The replay server is killed with SIGKILL in the middle of an async run with two actors,
+/// while it writes a snapshot, and restarted with the same command a few seconds later. It reloads its last snapshot and
+/// replays its journal; the actors send again what it had not acknowledged (and what they
+/// sent while it was down). Once the run is over, every transition an actor sent was stored
+/// once or refused as beyond the budget, and the budget was stored exactly.
+#[test]
+fn a_killed_replay_server_reloads_its_snapshot_and_loses_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path();
+    let run = "replay-kill";
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let total = 30_000;
+    let sets = [
+        "task=\"Pendulum\"",
+        "algo.name=\"td3\"",
+        "network.mlp=[32, 32]",
+        "train.schedule=\"async\"",
+        &format!("train.total_steps={total}"),
+        "train.start_steps=500",
+        "train.update_after=500",
+        "train.steps_per_epoch=6000",
+        "train.test_episodes=1",
+        "replay.samples_per_insert=0.05",
+        "replay.rate_tolerance=50",
+        "replay.snapshot_every_secs=0",
+        "replay.snapshot_every_inserts=0",
+    ];
+    let role = |name: &str, extra: &[&str]| role_args(name, run, &endpoint, &sets, extra);
+    let data = dir.join("replay-data");
+    let data_arg = data.display().to_string();
+    let runs_arg = dir.join("runs").display().to_string();
+    let _router = Process::recall(dir, "router", &["router".into(), "--listen".into(), endpoint.clone()]);
+    std::thread::sleep(Duration::from_millis(500));
+    let session = client(&endpoint, None).unwrap();
+    let (_subscriber, all) = collect_metrics(&session, run);
+    let replay_args = role("replay", &["--data", &data_arg]);
+    let mut replay = Process::recall(dir, "replay", &replay_args);
+    let mut env = Process::recall(dir, "env", &role("env serve", &["--id", "env0", "--instances", "2"]));
+    let mut evaluator = Process::recall(dir, "evaluator", &role("evaluator", &[]));
+    let mut learner = Process::recall(dir, "learner", &role("learner", &["--runs-dir", &runs_arg]));
+    let mut actors: Vec<Process> = (0..2)
+        .map(|i| Process::recall(dir, &format!("actor{i}"), &role("actor", &["--index", &i.to_string()])))
+        .collect();
+    let mut everyone: Vec<Logs> = [&replay, &env, &evaluator, &learner].map(Process::logs).into();
+    everyone.extend(actors.iter().map(Process::logs));
+    let replay_metric = |field_name: &str| field(newest(&all.lock().unwrap(), "replay", "replay0"), field_name);
+
+    // Snapshots only when asked for, as an operator asks.
+    for (asked, stored) in [(1, 3_000), (2, 6_000)] {
+        wait_for(&format!("{stored} steps are stored"), Duration::from_secs(90), &everyone, || {
+            replay_metric("inserted") >= stored
+        });
+        let mut snapshot =
+            Process::recall(dir, "snapshot", &["snapshot", "--run", run, "--connect", &endpoint].map(String::from));
+        snapshot.finishes(Duration::from_secs(30));
+        wait_for(&format!("snapshot {asked} is written"), Duration::from_secs(30), &everyone, || {
+            replay_metric("snapshots") >= asked
+        });
+    }
+    // A third snapshot, and the kill while it is being written: as soon as its temporary
+    // file is there.
+    let temporary = data.join("snapshot.bin.tmp");
+    let mut killed_while_writing = false;
+    for _ in 0..20 {
+        let _snapshot =
+            Process::recall(dir, "snapshot", &["snapshot", "--run", run, "--connect", &endpoint].map(String::from));
+        let asked = Instant::now();
+        while asked.elapsed() < Duration::from_secs(2) && !temporary.exists() {
+            std::thread::sleep(Duration::from_micros(200));
+        }
+        if temporary.exists() {
+            replay.child.kill().unwrap();
+            killed_while_writing = true;
+            break;
+        }
+    }
+    assert!(killed_while_writing, "no snapshot was caught being written:\n{}", replay.log());
+    replay.child.wait().unwrap();
+    let stored_before = replay_metric("inserted");
+    std::thread::sleep(Duration::from_secs(3));
+    let killed_at = all.lock().unwrap().len();
+    let mut replay = Process::recall(dir, "replay2", &replay_args);
+    everyone.push(replay.logs());
+    wait_for("the restarted replay server reports", Duration::from_secs(30), &everyone, || {
+        all.lock().unwrap()[killed_at..].iter().any(|m| m["kind"] == "replay")
+    });
+    let reloaded = all.lock().unwrap()[killed_at..].iter().find(|m| m["kind"] == "replay").cloned().unwrap();
+    assert!(field(Some(&reloaded), "inserted") >= stored_before, "{reloaded} after {stored_before} stored");
+    assert!(logged_line(&replay, &["loaded the replay snapshot"]).is_some(), "{}", replay.log());
+    assert!(logged_line(&replay, &["replaying the journal"]).is_some(), "{}", replay.log());
+
+    learner.finishes(Duration::from_secs(180));
+    for process in [&mut replay, &mut env, &mut evaluator].into_iter().chain(actors.iter_mut()) {
+        process.finishes(Duration::from_secs(30));
+    }
+    let all = all.lock().unwrap();
+    let last_replay = newest(&all, "replay", "replay0");
+    let (inserted, over_budget) = (field(last_replay, "inserted"), field(last_replay, "over_budget"));
+    assert_eq!(inserted, total, "the run stops at its step budget: {last_replay:?}");
+    assert_eq!(field(last_replay, "gaps"), 0, "no chunk was dropped unacknowledged");
+    let mut sent = 0;
+    for id in ["actor0", "actor1"] {
+        let actor = newest(&all, "actor", id);
+        assert_eq!((field(actor, "unacked"), field(actor, "dropped_unacked")), (0, 0), "{actor:?}");
+        assert!(field(actor, "resent") > 0, "{id} sent again what the killed server had not acknowledged");
+        sent += field(actor, "sent");
+    }
+    assert_eq!(sent, inserted + over_budget, "every transition sent was stored once or was beyond the budget");
+    let stored: u64 =
+        last_replay.unwrap()["stored_by_actor"].as_object().unwrap().values().filter_map(Value::as_u64).sum();
+    assert_eq!(stored, total);
+    session.close().wait().unwrap();
+}
+
+/// The rows of a `progress.txt` without its last column (`Time`).
+fn rows_without_time(progress: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(progress).unwrap_or_default();
+    text.lines().map(|line| line.rsplit_once('\t').map_or(line, |(rest, _)| rest).to_string()).collect()
+}
+
+/// Under the sync schedule a learner stopped (SIGTERM) in the middle of a run and started
+/// again writes the progress rows of a run that was never stopped, bit for bit: the
+/// checkpoint holds its whole state, and the replay server draws the batches the stopped
+/// learner had prefetched again from the same random numbers and the same transitions.
+#[test]
+fn a_sync_learner_stopped_and_resumed_writes_the_rows_of_one_never_stopped() {
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path();
+    let run = "sync-restart";
+    let sets = [
+        "task=\"Pendulum\"",
+        "algo.name=\"td3\"",
+        "network.mlp=[32, 32]",
+        "train.schedule=\"sync\"",
+        "train.total_steps=6000",
+        "train.start_steps=300",
+        "train.update_after=300",
+        "train.update_every=50",
+        "train.steps_per_epoch=1000",
+        "train.max_episode_steps=200",
+        "train.test_episodes=2",
+    ];
+    let mut train_args: Vec<String> =
+        ["train", "--quiet", "--run-name", run, "--runs-dir", "reference"].map(String::from).into();
+    for set in sets {
+        train_args.extend(["--set".into(), set.to_string()]);
+    }
+    let mut reference = Process::recall(dir, "reference", &train_args);
+
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let role = |name: &str, extra: &[&str]| role_args(name, run, &endpoint, &sets, extra);
+    let runs_arg = dir.join("runs").display().to_string();
+    let _router = Process::recall(dir, "router", &["router".into(), "--listen".into(), endpoint.clone()]);
+    std::thread::sleep(Duration::from_millis(500));
+    let mut env = Process::recall(dir, "env", &role("env serve", &["--id", "env0"]));
+    let mut replay = Process::recall(dir, "replay", &role("replay", &[]));
+    let mut evaluator = Process::recall(dir, "evaluator", &role("evaluator", &[]));
+    let mut actor = Process::recall(dir, "actor0", &role("actor", &["--index", "0"]));
+    let mut learner = Process::recall(dir, "learner", &role("learner", &["--runs-dir", &runs_arg]));
+    let mut everyone: Vec<Logs> = [&env, &replay, &evaluator, &actor, &learner].map(Process::logs).into();
+    let progress = dir.join("runs").join(run).join("progress.txt");
+    wait_for("two epochs are written", Duration::from_secs(120), &everyone, || rows_without_time(&progress).len() > 2);
+    signal(&learner, "TERM");
+    learner.finishes(Duration::from_secs(30));
+    let mut learner = Process::recall(dir, "learner2", &role("learner", &["--runs-dir", &runs_arg]));
+    everyone.push(learner.logs());
+    learner.finishes(Duration::from_secs(180));
+    for process in [&mut env, &mut replay, &mut evaluator, &mut actor] {
+        process.finishes(Duration::from_secs(30));
+    }
+    assert!(logged_line(&learner, &["resumed from a checkpoint"]).is_some(), "{}", learner.log());
+    reference.finishes(Duration::from_secs(180));
+    let expected = rows_without_time(&dir.join("reference").join(run).join("progress.txt"));
+    assert_eq!(expected.len(), 7, "a header and six epochs");
+    let found = rows_without_time(&progress);
+    let header: Vec<&str> = expected[0].split('\t').collect();
+    let differences: Vec<String> = (1..expected.len())
+        .flat_map(|row| {
+            let (want, got) = (expected[row].split('\t'), found.get(row).map_or("", String::as_str).split('\t'));
+            want.zip(got.chain(std::iter::repeat("missing")))
+                .zip(&header)
+                .filter(|((w, g), _)| w != g)
+                .map(|((w, g), name)| format!("row {row} {name}: {g}, never stopped {w}"))
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    assert!(differences.is_empty() && found.len() == expected.len(), "{}", differences.join("\n"));
+}
+
 #[test]
 fn all_in_one_listens_for_outside_watchers() {
     let dir = tempfile::tempdir().unwrap();
@@ -572,6 +779,7 @@ fn the_readme_distributed_commands_train_as_written() {
     let replay = all.iter().rev().find(|m| m["kind"] == "replay").expect("the replay server reported");
     let actors = replay["stored_by_actor"].as_object().unwrap();
     assert_eq!(actors.len(), 2, "both actors named themselves apart and were stored: {replay}");
+    assert!(dir.join("runs/r1-replay/snapshot.bin").exists(), "the replay server's last snapshot is in its --data");
 }
 
 /// A client session to `endpoint`, logged in as `user` with `password` when given.

@@ -8,6 +8,7 @@
 //! update-time noise), so a loaded agent acts and updates exactly as the saved one would have.
 //! A checkpoint written before `batches` was saved loads with `batches` = `updates`.
 
+use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Instant;
 
@@ -39,6 +40,12 @@ pub struct Agent {
     /// Batches given to [`Agent::update`], skipped updates included (a skipped critic step
     /// does not count as an update): the count a distributed learner resumes from.
     batches: u64,
+    /// The version a distributed learner last published these parameters under (0 until
+    /// it does), kept in checkpoints so a resumed learner goes on from it.
+    pub params_version: u64,
+    /// What a caller keeps with the checkpoint besides the agent (saved as `extra.<key>`):
+    /// the distributed learner's update reports of the epoch in progress.
+    pub extra: BTreeMap<String, String>,
     /// Where update time went, for the learner benchmark.
     phases: PhaseTimes,
     algo: Algorithm,
@@ -73,6 +80,8 @@ impl Agent {
             update_rng: seeded(config.seed, Stream::UpdateNoise),
             skipped: 0,
             batches: 0,
+            params_version: 0,
+            extra: BTreeMap::new(),
             phases: PhaseTimes::default(),
             algo: config.algo.name,
         })
@@ -132,6 +141,10 @@ impl Agent {
         checkpoint.put_meta("format", CHECKPOINT_FORMAT);
         checkpoint.put_meta("algo", algo_name(self.algo));
         checkpoint.put_meta("batches", self.batches);
+        checkpoint.put_meta("params_version", self.params_version);
+        for (key, value) in &self.extra {
+            checkpoint.put_meta(format!("extra.{key}"), value);
+        }
         checkpoint.put_meta("skipped_non_finite", self.skipped);
         checkpoint.put_meta("update_rng", encode_rng(&self.update_rng));
         Ok(checkpoint.save(path)?)
@@ -161,6 +174,9 @@ impl Agent {
             Err(_) => self.updates(),
         };
         self.skipped = checkpoint.meta_parsed("skipped_non_finite")?;
+        // Older checkpoints have no `params_version`.
+        self.params_version = checkpoint.meta_parsed("params_version").unwrap_or(0);
+        self.extra = checkpoint.meta_under("extra.");
         self.update_rng = decode_rng(checkpoint.meta("update_rng")?)
             .ok_or_else(|| AlgoError::Checkpoint(format!("{}: unreadable update_rng", path.display())))?;
         Ok(())

@@ -159,6 +159,11 @@ pub struct ReplayConfig {
     pub samples_per_insert: f64,
     /// Async schedule: how many updates the learner may run ahead of that ratio.
     pub rate_tolerance: usize,
+    /// A replay server with a data directory snapshots its store this often (0: only when
+    /// it stops or is asked).
+    pub snapshot_every_secs: u64,
+    /// … and after this many inserted transitions since the last snapshot (0: never by count).
+    pub snapshot_every_inserts: u64,
 }
 
 /// How the roles talk over Zenoh.
@@ -175,6 +180,10 @@ pub struct NodeConfig {
     pub prefetch: usize,
     /// An environment that does not answer a step within this time is given up.
     pub env_timeout_ms: u64,
+    /// Transitions an actor keeps until the replay server acknowledges them (the default is
+    /// a minute of a fast actor, 2 000 steps/s); beyond this the oldest are dropped,
+    /// counted and logged.
+    pub unacked_limit: usize,
 }
 
 impl Default for RunConfig {
@@ -249,13 +258,19 @@ impl Default for TrainConfig {
 
 impl Default for ReplayConfig {
     fn default() -> Self {
-        Self { capacity: 1_000_000, samples_per_insert: 1.0, rate_tolerance: 1_000 }
+        Self {
+            capacity: 1_000_000,
+            samples_per_insert: 1.0,
+            rate_tolerance: 1_000,
+            snapshot_every_secs: 300,
+            snapshot_every_inserts: 250_000,
+        }
     }
 }
 
 impl Default for NodeConfig {
     fn default() -> Self {
-        Self { actors: 1, chunk_size: 50, params_every: 50, prefetch: 2, env_timeout_ms: 2_000 }
+        Self { actors: 1, chunk_size: 50, params_every: 50, prefetch: 2, env_timeout_ms: 2_000, unacked_limit: 120_000 }
     }
 }
 
@@ -388,6 +403,7 @@ impl RunConfig {
         positive("node.params_every", node.params_every as f64)?;
         positive("node.prefetch", node.prefetch as f64)?;
         positive("node.env_timeout_ms", node.env_timeout_ms as f64)?;
+        positive("node.unacked_limit", node.unacked_limit as f64)?;
         if t.schedule == Schedule::Sync && node.actors > 1 {
             return Err((
                 "node.actors",

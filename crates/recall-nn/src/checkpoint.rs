@@ -76,6 +76,14 @@ impl Checkpoint {
         self.metadata.get(key).map(String::as_str).ok_or_else(|| NnError::MissingMeta(key.to_string()))
     }
 
+    /// Every metadata entry whose key starts with `prefix`, the prefix removed.
+    pub fn meta_under(&self, prefix: &str) -> BTreeMap<String, String> {
+        self.metadata
+            .iter()
+            .filter_map(|(key, value)| Some((key.strip_prefix(prefix)?.to_string(), value.clone())))
+            .collect()
+    }
+
     /// The metadata value under `key`, parsed.
     pub fn meta_parsed<T: FromStr>(&self, key: &str) -> Result<T, NnError> {
         let raw = self.meta(key)?;

@@ -45,7 +45,7 @@ pub const RIGHTS: &[(&str, &[Right])] = &[
         &[
             right(QUERY, &["env/claim", "params/latest"]),
             right(PUT, &["env/*/action", "replay/insert", "metrics/actor/*"]),
-            right(SUBSCRIBE, &["env/*/step", "params/actor"]),
+            right(SUBSCRIBE, &["env/*/step", "params/actor", "replay/ack/*"]),
             right(TOKEN, &["alive/actor/*"]),
         ],
     ),
@@ -54,7 +54,7 @@ pub const RIGHTS: &[(&str, &[Right])] = &[
         &[
             right(SUBSCRIBE, &["replay/insert"]),
             right(ANSWER, &["replay/sample"]),
-            right(PUT, &["metrics/replay/*"]),
+            right(PUT, &["replay/ack/*", "metrics/replay/*"]),
             right(TOKEN, &["alive/replay/*"]),
         ],
     ),

@@ -1,6 +1,10 @@
 //! The actor (rollout worker): claims an environment instance, keeps the history window,
 //! acts with the newest parameters it holds (uniform random during its start steps,
-//! with exploration noise after), and ships transitions to the replay server in chunks.
+//! with exploration noise after), and ships transitions to the replay server in chunks,
+//! each kept until the replay server acknowledges it ([`Outbox`]).
+//!
+//! Once the replay server says the step budget is stored, it stops acting and waits for
+//! the end of the run.
 //!
 //! It never waits for the learner under the async schedule: it acts uniformly at random
 //! until it holds parameters with the updates the run's first `start_steps` steps owe
@@ -29,6 +33,7 @@ use tracing::{info, warn};
 use zenoh::Wait;
 use zenoh::pubsub::Subscriber;
 
+use crate::outbox::Outbox;
 use crate::params::ParamsFeed;
 use crate::schedule::RateLimiter;
 use crate::wire::{MetricsOut, Rejections, Role, RunContext, zenoh_error};
@@ -52,7 +57,7 @@ pub fn run(context: &RunContext, id: &str, index: u64) -> anyhow::Result<()> {
     let mut worker = Worker::new(context, id, index)?;
     worker.wait_for_replay();
     let mut refused = 0u64;
-    while !context.stop.is_stopped() {
+    while !context.stop.is_stopped() && !worker.outbox.budget_stored {
         let Some(claim) = claim_instance(context, &worker.id, &worker.rejections)? else {
             if refused.is_multiple_of(20) {
                 info!(actor = worker.id, "no free environment instance yet; asking again");
@@ -66,6 +71,15 @@ pub fn run(context: &RunContext, id: &str, index: u64) -> anyhow::Result<()> {
         let remote = RemoteEnv::new(context, &worker.id, claim, worker.rejections.clone())?;
         worker.act_on(Box::new(remote))?;
     }
+    if worker.outbox.budget_stored {
+        info!(actor = worker.id, steps = worker.steps, "the step budget is stored: acting stops");
+        while context.wait(Duration::from_millis(100)) {
+            worker.report();
+        }
+    }
+    worker.outbox.settle(context, Duration::from_millis(500));
+    worker.last_report = Instant::now() - Duration::from_secs(1);
+    worker.report();
     Ok(())
 }
 
@@ -83,6 +97,7 @@ struct Worker<'a> {
     rejections: Arc<Rejections>,
     metrics: MetricsOut,
     chunk: Option<TransitionChunk>,
+    outbox: Outbox,
     steps: u64,
     episodes: u64,
     env_timeouts: u64,
@@ -117,6 +132,7 @@ impl<'a> Worker<'a> {
             params,
             held: None,
             metrics: MetricsOut::new(context, Role::Actor, &id),
+            outbox: Outbox::new(context, &id, rejections.clone())?,
             rejections,
             chunk: None,
             steps: 0,
@@ -169,7 +185,7 @@ impl<'a> Worker<'a> {
             return Ok(Err(self.lost(error)));
         }
         loop {
-            if self.context.stop.is_stopped() {
+            if self.context.stop.is_stopped() || self.outbox.budget_stored {
                 return Ok(Err(Interrupted::Stopped));
             }
             self.take_new_params(spec);
@@ -279,6 +295,8 @@ impl<'a> Worker<'a> {
                     self.hold(snapshot, spec);
                 }
             }
+            // Acknowledgements keep coming, and what a restarted replay server lacks is sent again.
+            self.report();
             if let Some(snapshot) = self.params.next(Duration::from_millis(50)) {
                 self.hold(snapshot, spec);
             }
@@ -301,10 +319,10 @@ impl<'a> Worker<'a> {
     }
 
     fn flush(&mut self) -> anyhow::Result<()> {
-        if let Some(chunk) = self.chunk.take() {
-            self.context.put_bulk(&self.context.keys.replay_insert(), &chunk)?;
+        match self.chunk.take() {
+            Some(chunk) => self.outbox.send(self.context, chunk),
+            None => self.outbox.poll(self.context),
         }
-        Ok(())
     }
 
     /// Sends what the episode has and marks its last stored transition truncated.
@@ -312,12 +330,15 @@ impl<'a> Worker<'a> {
         let mut chunk =
             self.chunk.take().unwrap_or_else(|| TransitionChunk::empty(&self.id, episode, self.version(), 0, 0));
         chunk.cut_short = true;
-        self.context.put_bulk(&self.context.keys.replay_insert(), &chunk)
+        self.outbox.send(self.context, chunk)
     }
 
     fn report(&mut self) {
         if self.last_report.elapsed() < Duration::from_secs(1) {
             return;
+        }
+        if let Err(error) = self.outbox.poll(self.context) {
+            warn!(actor = self.id, %error, "could not send transitions again");
         }
         self.last_report = Instant::now();
         self.metrics.publish(MetricBody::Actor {
@@ -327,6 +348,10 @@ impl<'a> Worker<'a> {
             steps_per_sec: self.steps as f64 / self.started.elapsed().as_secs_f64().max(1e-9),
             env_timeouts: self.env_timeouts,
             rejected: self.rejections.count(),
+            sent: self.outbox.sent,
+            unacked: self.outbox.unacked(),
+            resent: self.outbox.resent,
+            dropped_unacked: self.outbox.dropped,
         });
     }
 }

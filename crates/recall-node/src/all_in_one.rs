@@ -46,7 +46,7 @@ pub fn train(
         let (c, learner_done) = (&context, &done);
         let mut roles = vec![
             spawn(scope, c, "env".into(), move || env_server::run(c, "env0", actors as usize)),
-            spawn(scope, c, "replay".into(), move || replay::run(c, "replay0")),
+            spawn(scope, c, "replay".into(), move || replay::run(c, "replay0", None)),
             spawn(scope, c, "learner".into(), move || {
                 let result = learner::run(c, "learner0", checkpoint, false);
                 learner_done.set();
@@ -59,7 +59,9 @@ pub fn train(
             let id = format!("actor{index}");
             roles.push(spawn(scope, c, id.clone(), move || actor::run(c, &id, index)));
         }
-        let records = recorder::record(c, run_dir.as_mut(), FirstEpoch::One, observer, &done);
+        let listening = recorder::listen(c);
+        let records =
+            listening.and_then(|l| recorder::record(c, l, run_dir.as_mut(), FirstEpoch::One, observer, &done));
         let _ = c.broadcast_stop("the run is over");
         c.stop.stop();
         let failures: Vec<anyhow::Error> =

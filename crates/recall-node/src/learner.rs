@@ -65,15 +65,18 @@ pub fn run(context: &RunContext, id: &str, checkpoint: Option<PathBuf>, resume: 
         context,
         metrics: MetricsOut::new(context, Role::Learner, id),
         limiter: RateLimiter::new(config),
-        version: first_version(),
+        // Above whatever the predecessor published, even with a clock that went back.
+        version: first_version().max(agent.params_version + 1),
         agent,
         latest,
         checkpoint,
         rejections,
         pending: Vec::new(),
         pending_epoch: 0,
+        epoch_reports: Vec::new(),
         published_updates: None,
     };
+    learner.carry_on_the_epoch()?;
     learner.publish_params()?;
     let _alive = context
         .session
@@ -106,6 +109,10 @@ struct Learner<'a> {
     /// Reports not yet published, all of epoch `pending_epoch`.
     pending: Vec<UpdateMetrics>,
     pending_epoch: u64,
+    /// Every report of epoch `pending_epoch`, published or not: a checkpoint keeps them, so a
+    /// learner resumed in the middle of an epoch sends them again to the recorder that
+    /// writes the epoch's row.
+    epoch_reports: Vec<UpdateMetrics>,
     published_updates: Option<u64>,
 }
 
@@ -129,12 +136,14 @@ impl Learner<'_> {
                     let epoch = self.limiter.epoch_of(message.inserted);
                     if epoch != self.pending_epoch {
                         self.flush_reports();
-                        self.checkpoint_at_epoch_end(self.pending_epoch)?;
-                        self.pending_epoch = epoch;
+                        let ended = std::mem::replace(&mut self.pending_epoch, epoch);
+                        self.epoch_reports.clear();
+                        self.checkpoint_at_epoch_end(ended)?;
                     }
                     fill_batch(&mut batch, *message)?;
-                    let report = self.agent.update(&batch)?;
-                    self.pending.push(update_metrics(&report));
+                    let report = update_metrics(&self.agent.update(&batch)?);
+                    self.epoch_reports.push(report.clone());
+                    self.pending.push(report);
                     if self.agent.batches().is_multiple_of(publish_every) {
                         self.publish_params()?;
                     }
@@ -197,18 +206,40 @@ impl Learner<'_> {
         self.context.put_bytes(&self.context.keys.params(), bytes.clone())?;
         *self.latest.lock().expect("never poisoned") = bytes;
         self.published_updates = Some(updates);
+        self.agent.params_version = self.version;
         Ok(())
     }
 
-    fn checkpoint_at_epoch_end(&self, epoch: u64) -> anyhow::Result<()> {
+    fn checkpoint_at_epoch_end(&mut self, epoch: u64) -> anyhow::Result<()> {
         let every = self.context.config.train.checkpoint_every as u64;
         if epoch > 0 && every > 0 && epoch.is_multiple_of(every) { self.save_checkpoint() } else { Ok(()) }
     }
 
-    fn save_checkpoint(&self) -> anyhow::Result<()> {
+    fn save_checkpoint(&mut self) -> anyhow::Result<()> {
+        let reports = serde_json::to_string(&self.epoch_reports).expect("reports are plain data");
+        self.agent.extra =
+            [(EPOCH_KEY.to_string(), self.pending_epoch.to_string()), (REPORTS_KEY.to_string(), reports)].into();
         if let Some(path) = &self.checkpoint {
             self.agent.save_checkpoint(path).with_context(|| format!("writing the checkpoint {}", path.display()))?;
         }
+        Ok(())
+    }
+}
+
+/// Where a checkpoint keeps the epoch in progress and its update reports.
+const EPOCH_KEY: &str = "epoch";
+const REPORTS_KEY: &str = "epoch_reports";
+
+impl Learner<'_> {
+    /// A resumed learner takes up the epoch it was stopped in with its update reports,
+    /// which go out again with its first ones.
+    fn carry_on_the_epoch(&mut self) -> anyhow::Result<()> {
+        let (Some(epoch), Some(reports)) = (self.agent.extra.get(EPOCH_KEY), self.agent.extra.get(REPORTS_KEY)) else {
+            return Ok(());
+        };
+        self.pending_epoch = epoch.parse().context("the checkpoint's epoch in progress")?;
+        self.epoch_reports = serde_json::from_str(reports).context("the checkpoint's update reports")?;
+        self.pending = self.epoch_reports.clone();
         Ok(())
     }
 }

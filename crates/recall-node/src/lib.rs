@@ -6,6 +6,7 @@
 //! - [`schedule`]: how many batches the replay server may hand out (sync and async);
 //! - [`env_server`], [`actor`], [`replay`], [`learner`], [`evaluator`]: the roles;
 //! - [`params`]: the parameter snapshots an actor or evaluator receives;
+//! - [`outbox`]: an actor's chunks until the replay server acknowledges them;
 //! - [`recorder`]: turns a run's metrics into its progress table (whoever records the
 //!   run also stops it at the end);
 //! - [`all_in_one`]: every role as a thread on one session, as `recall train` runs them.
@@ -21,6 +22,7 @@ pub mod connection;
 pub mod env_server;
 pub mod evaluator;
 pub mod learner;
+pub mod outbox;
 pub mod params;
 pub mod recorder;
 pub mod replay;

@@ -12,7 +12,7 @@
 //! that says what it was waiting for, rather than keep the run waiting forever.
 
 use std::collections::BTreeMap;
-use std::sync::mpsc::channel;
+use std::sync::mpsc::{Receiver, channel};
 use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
@@ -21,6 +21,7 @@ use recall_train::stats::{EpochRecord, EpochStats};
 use recall_train::{Observer, Progress, RunDir};
 use tracing::warn;
 use zenoh::Wait;
+use zenoh::pubsub::Subscriber;
 
 use crate::learner::update_report;
 use crate::wire::{MetricsOut, Rejections, Role, RunContext, zenoh_error};
@@ -82,17 +83,16 @@ impl LearnerDone {
     }
 }
 
-/// Records until the last epoch's row is written or the run is stopped; returns the rows.
-/// Fails if the learner is `done` and no test has come for its patience since.
-pub fn record(
-    context: &RunContext,
-    mut run_dir: Option<&mut RunDir>,
-    first: FirstEpoch,
-    observer: &mut dyn Observer,
-    done: &LearnerDone,
-) -> anyhow::Result<Vec<EpochRecord>> {
+/// The run's metrics, heard from the moment [`listen`] returns.
+pub struct Listening {
+    inbox: Receiver<Vec<u8>>,
+    _subscriber: Subscriber<()>,
+}
+
+/// Starts hearing the run's metrics, so that none published from now on is missed.
+pub fn listen(context: &RunContext) -> anyhow::Result<Listening> {
     let (sender, inbox) = channel();
-    let _metrics = context
+    let subscriber = context
         .session
         .declare_subscriber(context.keys.all_metrics())
         .callback(move |sample| {
@@ -100,6 +100,20 @@ pub fn record(
         })
         .wait()
         .map_err(zenoh_error)?;
+    Ok(Listening { inbox, _subscriber: subscriber })
+}
+
+/// Records until the last epoch's row is written or the run is stopped; returns the rows.
+/// Fails if the learner is `done` and no test has come for its patience since.
+pub fn record(
+    context: &RunContext,
+    listening: Listening,
+    mut run_dir: Option<&mut RunDir>,
+    first: FirstEpoch,
+    observer: &mut dyn Observer,
+    done: &LearnerDone,
+) -> anyhow::Result<Vec<EpochRecord>> {
+    let inbox = listening.inbox;
     let rejections = Rejections::default();
     let finished = MetricsOut::new(context, Role::Recorder, "recorder0");
     let started = Instant::now();
@@ -282,7 +296,8 @@ mod tests {
             });
         });
         done.set();
-        let error = record(&context, None, FirstEpoch::One, &mut (), &done).unwrap_err().to_string();
+        let error =
+            record(&context, listen(&context).unwrap(), None, FirstEpoch::One, &mut (), &done).unwrap_err().to_string();
         publish.join().unwrap();
         assert!(
             error.contains(
@@ -297,9 +312,12 @@ mod tests {
         let context = context("recorder-test-2");
         let done = LearnerDone::with_patience(Duration::from_millis(200));
         done.set();
-        let error = record(&context, None, FirstEpoch::One, &mut (), &done).unwrap_err().to_string();
+        let error =
+            record(&context, listen(&context).unwrap(), None, FirstEpoch::One, &mut (), &done).unwrap_err().to_string();
         assert!(error.contains("gave up waiting for epoch 1 to end"), "{error}");
-        let error = record(&context, None, FirstEpoch::NextToEnd, &mut (), &done).unwrap_err().to_string();
+        let error = record(&context, listen(&context).unwrap(), None, FirstEpoch::NextToEnd, &mut (), &done)
+            .unwrap_err()
+            .to_string();
         assert!(error.contains("gave up waiting for an epoch to end"), "{error}");
     }
 }

@@ -6,27 +6,46 @@
 //! The rate limit and the end of the run go by the batches the learner says it has
 //! received (`SampleRequest::drawn`), not by those handed out here: the learner's count
 //! survives its restart from a checkpoint, and batches lost with a killed learner are owed
-//! again. What was handed out is only reported (`sampled`).
+//! again. What was handed out is only reported (`sampled`). A batch owed again is drawn
+//! again with the random numbers it was first drawn with (and, under sync, from the
+//! transitions stored then), so a resumed learner trains on the very batches it lost.
+//!
+//! Chunks are numbered by their actor (`life`, `seq`): each is stored once however often
+//! it is sent, and acknowledged (`replay/ack/<actor>`) once stored. With a data directory
+//! the server journals every chunk before acknowledging it and snapshots its whole state
+//! now and then ([`snapshot`], [`journal`]); a restarted server reloads both and carries
+//! on as if it had never stopped, and the actors send it again what it had not acknowledged.
 //!
 //! An actor whose liveliness token disappears has its open episode marked truncated once
 //! its chunks stop coming: zenoh may deliver the token's removal (a declaration) ahead of
 //! transitions still queued at bulk priority, so the last of them can arrive after it.
 
-use std::collections::{BTreeMap, HashMap};
+mod journal;
+pub mod snapshot;
+
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::path::{Path, PathBuf};
 use std::sync::mpsc::channel;
+use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use anyhow::Context;
 use rand_chacha::ChaCha8Rng;
 use recall_config::Schedule;
 use recall_env::build;
-use recall_proto::{BatchMsg, Keys, MetricBody, SampleReply, SampleRequest, TransitionChunk, encode};
-use recall_replay::{Batch, EpisodeStore, Transition};
+use recall_proto::{
+    BatchMsg, InsertAck, Keys, MetricBody, SampleReply, SampleRequest, TransitionChunk, check_chunk, encode,
+};
+use recall_replay::{Batch, EpisodeStore, SlotCopier, Transition};
 use recall_train::seeds::{Seeds, Stream};
-use tracing::{info, warn};
+use serde::{Deserialize, Serialize};
+use tracing::{error, info, warn};
 use zenoh::Wait;
 use zenoh::query::Query;
 use zenoh::sample::SampleKind;
 
+use self::journal::{Entry, Journal};
+use self::snapshot::{Header, Identity, SnapshotWriter};
 use crate::schedule::RateLimiter;
 use crate::wire::{MetricsOut, Rejections, Role, RunContext, zenoh_error};
 
@@ -40,14 +59,32 @@ enum Event {
 
 /// How long a gone actor must stay quiet before its open episodes are cut.
 const GONE_ACTOR_QUIET: Duration = Duration::from_secs(2);
+/// Events handled before the journal is flushed and the actors acknowledged.
+const EVENTS_PER_ROUND: usize = 256;
+/// Slots a snapshot copies per round, about 3 MB of HalfCheetah transitions.
+pub const SNAPSHOT_PIECE_SLOTS: usize = 16_384;
 
-pub fn run(context: &RunContext, id: &str) -> anyhow::Result<()> {
+/// Where a replay server keeps its snapshots and journal.
+#[derive(Debug, Clone)]
+pub struct DataDir {
+    pub path: PathBuf,
+    /// Move what is there aside (to `previous/`) and start over.
+    pub fresh: bool,
+}
+
+pub fn run(context: &RunContext, id: &str, data: Option<&DataDir>) -> anyhow::Result<()> {
     let keys = &context.keys;
     let session = &context.session;
     let (events, inbox) = channel::<Event>();
     // Sample requests jump the queue of inserts: the learner must not wait behind a
     // backlog of chunks.
     let (queries, waiting) = channel::<Query>();
+    let mut server = ReplayServer::new(context, id)?;
+    if let Some(data) = data {
+        server.open_data_dir(data)?;
+    } else {
+        info!("no data directory: a restart of this replay server starts with an empty store");
+    }
     let inserts = events.clone();
     let _inserts = session
         .declare_subscriber(keys.replay_insert())
@@ -77,49 +114,173 @@ pub fn run(context: &RunContext, id: &str) -> anyhow::Result<()> {
         })
         .wait()
         .map_err(zenoh_error)?;
-    let mut server = ReplayServer::new(context, id)?;
+    server.watch_restored_actors(context);
     let _alive =
         session.liveliness().declare_token(keys.alive(Role::Replay.as_str(), id)).wait().map_err(zenoh_error)?;
-    info!(id, capacity = server.store.capacity(), "replay server up");
+    info!(id, capacity = server.store.capacity(), stored = server.store.len(), "replay server up");
     while !context.stop.is_stopped() {
-        let event = inbox.recv_timeout(Duration::from_millis(100));
+        let wait = if server.snapshot_copying() { Duration::from_millis(1) } else { Duration::from_millis(100) };
+        let mut next = inbox.recv_timeout(wait).ok();
+        let mut handled = 0;
+        while let Some(event) = next.take() {
+            for query in waiting.try_iter() {
+                server.answer(&query);
+            }
+            let now = Instant::now();
+            match event {
+                Event::Insert(bytes) => server.receive(bytes, now)?,
+                Event::ActorGone(actor) => server.actor_gone(&actor, now),
+                Event::ActorBack(actor) => server.actor_back(&actor),
+                Event::Sample => {}
+            }
+            handled += 1;
+            if handled < EVENTS_PER_ROUND {
+                next = inbox.try_recv().ok();
+            }
+        }
         for query in waiting.try_iter() {
             server.answer(&query);
         }
+        server.acknowledge()?;
         let now = Instant::now();
-        match event {
-            Ok(Event::Insert(bytes)) => server.insert(&bytes, now),
-            Ok(Event::ActorGone(actor)) => server.actor_gone(&actor, now),
-            Ok(Event::ActorBack(actor)) => server.actor_back(&actor),
-            Ok(Event::Sample) | Err(_) => {}
+        server.cut_quiet_gone_actors(now)?;
+        if context.snapshot.take() {
+            server.snapshot_requested = true;
         }
-        server.cut_quiet_gone_actors(now);
+        server.persist(now)?;
         server.report();
     }
-    Ok(())
+    let snapshot = server.snapshot_on_stop();
+    server.last_report = Instant::now() - Duration::from_secs(1);
+    server.report();
+    snapshot
 }
 
-pub struct ReplayServer {
-    pub store: EpisodeStore,
-    obs_dim: usize,
-    act_dim: usize,
-    limiter: RateLimiter,
-    schedule: Schedule,
-    rng: ChaCha8Rng,
-    batch: Option<Batch>,
-    /// Store keys of the episodes still open, by (actor, the actor's episode counter).
-    open: HashMap<(String, u64), u64>,
-    /// Actors whose liveliness token vanished, by id.
-    gone: HashMap<String, GoneActor>,
+/// What a restarted server needs besides its store, all of it in its snapshots.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct ServerState {
+    /// Store keys of the episodes still open, by (actor, life, the actor's episode counter).
+    open: BTreeMap<(String, u64, u64), u64>,
     next_key: u64,
     /// Batches handed out, for the metrics only (some may have been lost with a learner).
     sampled: u64,
     cut_short: u64,
     /// Transitions stored from each actor, by id.
     stored_by_actor: BTreeMap<String, u64>,
+    /// Transitions that arrived after the step budget was stored.
+    over_budget: u64,
+    /// Chunks that arrived again and were not stored again.
+    duplicates: u64,
+    /// Chunks that never came: their actor dropped them unacknowledged.
+    gaps: u64,
+    /// What is stored of each actor's current life.
+    deliveries: BTreeMap<String, Delivery>,
+    epoch: Epoch,
+    /// Where the sampling stream is.
+    sampling_position: u128,
+    draws: Draws,
+}
+
+/// What is stored of one actor's life: every chunk numbered below `next`, and those in
+/// `above` (chunks may arrive out of order when a restarted server hears new ones before
+/// the old ones are sent again).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+struct Delivery {
+    life: u64,
+    next: u64,
+    above: BTreeSet<u64>,
+}
+
+impl Delivery {
+    fn new(life: u64, next: u64) -> Self {
+        Self { life, next, above: BTreeSet::new() }
+    }
+
+    fn holds(&self, seq: u64) -> bool {
+        seq < self.next || self.above.contains(&seq)
+    }
+
+    fn stored(&mut self, seq: u64) {
+        self.above.insert(seq);
+        self.stored_above();
+    }
+
+    /// The actor keeps nothing below `oldest_kept` any more: what of it is missing will
+    /// never come. Returns how many chunks that is.
+    fn give_up_below(&mut self, oldest_kept: u64) -> u64 {
+        if oldest_kept <= self.next {
+            return 0;
+        }
+        let held = self.above.range(..oldest_kept).count() as u64;
+        self.above.retain(|seq| *seq >= oldest_kept);
+        let missing = oldest_kept - self.next - held;
+        self.next = oldest_kept;
+        self.stored_above();
+        missing
+    }
+
+    fn stored_above(&mut self) {
+        while self.above.remove(&self.next) {
+            self.next += 1;
+        }
+    }
+}
+
+/// Where the sampling stream stood before each batch handed out, and how many transitions
+/// were stored then, so a batch owed again is drawn again alike.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+struct Draws {
+    /// The batch number of `at[0]`.
+    first: u64,
+    at: Vec<(u128, u64)>,
+}
+
+impl Draws {
+    fn get(&self, batch: u64) -> Option<(u128, u64)> {
+        self.at.get(usize::try_from(batch.checked_sub(self.first)?).ok()?).copied()
+    }
+
+    /// Records batch `batch`, forgetting any from `batch` on.
+    fn record(&mut self, batch: u64, position: u128, inserted: u64) {
+        match batch.checked_sub(self.first).filter(|i| *i <= self.at.len() as u64) {
+            Some(i) => self.at.truncate(i as usize),
+            None => (self.first, self.at) = (batch, Vec::new()),
+        }
+        self.at.push((position, inserted));
+    }
+}
+
+/// The epoch in progress, as the replay server sees it.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+struct Epoch {
+    index: u64,
+    returns: Vec<f64>,
+    lengths: Vec<u32>,
+    /// The budget is reached and the last epoch published.
+    closed: bool,
+}
+
+pub struct ReplayServer {
+    pub store: EpisodeStore,
+    state: ServerState,
+    identity: Identity,
+    obs_dim: usize,
+    act_dim: usize,
+    limiter: RateLimiter,
+    schedule: Schedule,
+    rng: ChaCha8Rng,
+    batch: Option<Batch>,
+    /// Actors whose liveliness token vanished, by id.
+    gone: HashMap<String, GoneActor>,
+    /// Actors owed an acknowledgement: their life, and the number below which all is stored.
+    unacknowledged: BTreeMap<String, (u64, u64)>,
+    persistence: Option<Persistence>,
+    /// The journal is being replayed: what it records was published before.
+    replaying: bool,
+    snapshot_requested: bool,
+    context: RunContext,
     rejections: Rejections,
     metrics: MetricsOut,
-    epoch: Epoch,
     last_report: Instant,
     reported: (u64, u64),
 }
@@ -132,59 +293,207 @@ struct GoneActor {
     late_chunks: u64,
 }
 
-/// The epoch in progress, as the replay server sees it.
-#[derive(Default)]
-struct Epoch {
-    index: u64,
-    returns: Vec<f64>,
-    lengths: Vec<u32>,
-    /// The budget is reached and the last epoch published.
-    closed: bool,
+/// The data directory, its journal, and the snapshot being made.
+struct Persistence {
+    dir: PathBuf,
+    journal: Journal,
+    copying: Option<Copying>,
+    /// A snapshot whose pieces are all sent, being completed by its thread.
+    writing: Option<Writing>,
+    last_started: Instant,
+    inserted_at_last: u64,
+    written: u64,
+    /// Slots copied per round.
+    piece_slots: usize,
+}
+
+struct Copying {
+    copier: SlotCopier,
+    writer: SnapshotWriter,
+    journal: u64,
+    started: Instant,
+    transitions: usize,
+}
+
+struct Writing {
+    thread: JoinHandle<anyhow::Result<u64>>,
+    journal: u64,
+    started: Instant,
+    transitions: usize,
 }
 
 impl ReplayServer {
     pub fn new(context: &RunContext, id: &str) -> anyhow::Result<Self> {
         let config = &context.config;
         let spec = build(&config.task).spec().clone();
-        let store =
-            EpisodeStore::new(config.replay.capacity.min(config.train.total_steps), spec.obs_dim, spec.act_dim)?;
+        let capacity = config.replay.capacity.min(config.train.total_steps);
+        let store = EpisodeStore::new(capacity, spec.obs_dim, spec.act_dim)?;
+        let identity = Identity {
+            run: context.keys.run().to_string(),
+            task: config.task.to_string(),
+            seed: config.seed,
+            capacity: capacity as u64,
+        };
         Ok(Self {
             store,
+            state: ServerState { epoch: Epoch { index: 1, ..Epoch::default() }, ..ServerState::default() },
+            identity,
             obs_dim: spec.obs_dim,
             act_dim: spec.act_dim,
             limiter: RateLimiter::new(config),
             schedule: config.train.schedule,
             rng: Seeds::new(config.seed).rng(Stream::Sampling),
             batch: None,
-            open: HashMap::new(),
             gone: HashMap::new(),
-            next_key: 0,
-            sampled: 0,
-            cut_short: 0,
-            stored_by_actor: BTreeMap::new(),
+            unacknowledged: BTreeMap::new(),
+            persistence: None,
+            replaying: false,
+            snapshot_requested: false,
+            context: context.clone(),
             rejections: Rejections::default(),
             metrics: MetricsOut::new(context, Role::Replay, id),
-            epoch: Epoch { index: 1, ..Epoch::default() },
             last_report: Instant::now(),
             reported: (0, 0),
         })
     }
 
-    fn insert(&mut self, bytes: &[u8], now: Instant) {
-        let Some(chunk) = self.rejections.decode::<TransitionChunk>(bytes, "replay/insert") else { return };
+    /// Loads the data directory's snapshot and replays its journal, if there are any, and
+    /// starts a journal of its own. An unreadable snapshot is an error unless `fresh`.
+    pub fn open_data_dir(&mut self, data: &DataDir) -> anyhow::Result<()> {
+        let dir = &data.path;
+        std::fs::create_dir_all(dir).with_context(|| format!("creating the data directory {}", dir.display()))?;
+        let _ = std::fs::remove_file(dir.join(format!("{}.tmp", snapshot::FILE_NAME)));
+        if data.fresh {
+            move_aside(dir)?;
+        }
+        let path = dir.join(snapshot::FILE_NAME);
+        let mut next_journal = 0;
+        if path.exists() {
+            let (header, store) = snapshot::load(&path, &self.identity)
+                .map_err(anyhow::Error::new)
+                .context("the replay server will not start over a snapshot it cannot read; --fresh moves it (and the journal) to previous/ and starts an empty store")?;
+            info!(
+                path = %path.display(),
+                stored = store.len(),
+                inserted = store.inserted_total(),
+                epoch = header.state.epoch.index,
+                actors = header.state.deliveries.len(),
+                "loaded the replay snapshot"
+            );
+            self.store = store;
+            self.state = header.state;
+            self.rng.set_word_pos(self.state.sampling_position);
+            next_journal = header.journal;
+        }
+        let generations = journal::generations(dir)?;
+        for &generation in &generations {
+            if generation < next_journal {
+                let _ = std::fs::remove_file(journal::path(dir, generation));
+                continue;
+            }
+            let entries = journal::read(dir, generation)?;
+            info!(generation, entries = entries.len(), "replaying the journal");
+            self.replaying = true;
+            for entry in entries {
+                match entry {
+                    Entry::Chunk(bytes) => self.receive(bytes, Instant::now())?,
+                    Entry::Cut { actor } => self.cut_open_episodes(&actor, 0)?,
+                }
+            }
+            self.replaying = false;
+        }
+        self.unacknowledged.clear();
+        let generation = generations.last().map_or(next_journal, |g| (g + 1).max(next_journal));
+        self.persistence = Some(Persistence {
+            dir: dir.clone(),
+            journal: Journal::create(dir, generation)?,
+            copying: None,
+            writing: None,
+            last_started: Instant::now(),
+            inserted_at_last: self.store.inserted_total(),
+            written: 0,
+            piece_slots: SNAPSHOT_PIECE_SLOTS,
+        });
+        Ok(())
+    }
+
+    /// Actors with episodes open in a reloaded store that are no longer alive are treated as
+    /// gone: their episodes are cut unless chunks of theirs still come.
+    fn watch_restored_actors(&mut self, context: &RunContext) {
+        let mut actors: Vec<String> = self.state.open.keys().map(|(actor, _, _)| actor.clone()).collect();
+        actors.dedup();
+        if actors.is_empty() {
+            return;
+        }
+        let alive: Vec<String> = context
+            .session
+            .liveliness()
+            .get(context.keys.all_alive(Role::Actor.as_str()))
+            .timeout(Duration::from_secs(1))
+            .wait()
+            .map(|replies| {
+                std::iter::from_fn(|| replies.recv().ok())
+                    .filter_map(|reply| {
+                        reply.result().ok().map(|s| Keys::last_chunk(s.key_expr().as_str()).to_string())
+                    })
+                    .collect()
+            })
+            .unwrap_or_default();
+        for actor in actors.into_iter().filter(|a| !alive.contains(a)) {
+            self.actor_gone(&actor, Instant::now());
+        }
+    }
+
+    /// A chunk as it arrived: stored unless it was stored before, journaled first.
+    fn receive(&mut self, bytes: Vec<u8>, now: Instant) -> anyhow::Result<()> {
+        let Some(chunk) = self.rejections.decode::<TransitionChunk>(&bytes, "replay/insert") else { return Ok(()) };
+        if let Err(error) = check_chunk(&chunk.actor) {
+            self.rejections.reject("replay/insert", &format!("actor id: {error}"));
+            return Ok(());
+        }
+        let known = self.state.deliveries.get(&chunk.actor).map(|d| d.life);
+        if known.is_some_and(|life| life != chunk.life) {
+            self.cut_other_lives(&chunk.actor, chunk.life)?;
+        }
+        if known != Some(chunk.life) {
+            // A life first seen: what it sent before (to an earlier server) is not owed here.
+            self.state.deliveries.insert(chunk.actor.clone(), Delivery::new(chunk.life, chunk.oldest_kept));
+        }
+        let delivery = self.state.deliveries.get_mut(&chunk.actor).expect("inserted above");
+        self.state.gaps += delivery.give_up_below(chunk.oldest_kept);
+        self.unacknowledged.insert(chunk.actor.clone(), (delivery.life, delivery.next));
+        if delivery.holds(chunk.seq) {
+            self.state.duplicates += 1;
+            return Ok(());
+        }
+        if !self.replaying
+            && let Some(persistence) = &mut self.persistence
+        {
+            persistence.journal.append(&Entry::Chunk(bytes))?;
+        }
+        let delivery = self.state.deliveries.get_mut(&chunk.actor).expect("inserted above");
+        delivery.stored(chunk.seq);
+        self.unacknowledged.insert(chunk.actor.clone(), (delivery.life, delivery.next));
+        self.insert(&chunk, now);
+        Ok(())
+    }
+
+    fn insert(&mut self, chunk: &TransitionChunk, now: Instant) {
         if let Some(gone) = self.gone.get_mut(&chunk.actor) {
             gone.last_word = now;
             gone.late_chunks += 1;
         }
-        let episode = (chunk.actor.clone(), chunk.episode);
-        let key = *self.open.entry(episode.clone()).or_insert_with(|| {
-            self.next_key += 1;
-            self.next_key
+        let episode = (chunk.actor.clone(), chunk.life, chunk.episode);
+        let state = &mut self.state;
+        let key = *state.open.entry(episode.clone()).or_insert_with(|| {
+            state.next_key += 1;
+            state.next_key
         });
         let (o, a) = (chunk.obs_dim as usize, chunk.act_dim as usize);
         let before = self.store.inserted_total();
         for i in 0..chunk.len() {
             if self.store.inserted_total() >= self.limiter.total_steps() {
+                self.state.over_budget += (chunk.len() - i) as u64;
                 break;
             }
             let transition = Transition {
@@ -195,23 +504,24 @@ impl ReplayServer {
                 terminated: chunk.terminated[i],
                 truncated: chunk.truncated[i],
             };
+            self.copy_ahead_of_insert();
             if let Err(error) = self.store.insert(key, &transition) {
                 self.rejections.reject("replay/insert", &error);
                 self.count_stored(&chunk.actor, before);
                 return;
             }
             if transition.terminated || transition.truncated {
-                self.open.remove(&episode);
+                self.state.open.remove(&episode);
                 if let Some(end) = chunk.episode_end.filter(|_| i + 1 == chunk.len()) {
-                    self.epoch.returns.push(end.ret);
-                    self.epoch.lengths.push(end.len);
+                    self.state.epoch.returns.push(end.ret);
+                    self.state.epoch.lengths.push(end.len);
                 }
             }
-            self.close_epoch_if_due(&chunk);
+            self.close_epoch_if_due(chunk);
         }
         self.count_stored(&chunk.actor, before);
-        if chunk.cut_short && self.open.remove(&episode).is_some() && self.store.truncate_episode(key) {
-            self.cut_short += 1;
+        if chunk.cut_short && self.state.open.remove(&episode).is_some() && self.store.truncate_episode(key) {
+            self.state.cut_short += 1;
         }
     }
 
@@ -219,7 +529,7 @@ impl ReplayServer {
     fn count_stored(&mut self, actor: &str, before: u64) {
         let stored = self.store.inserted_total() - before;
         if stored > 0 {
-            *self.stored_by_actor.entry(actor.to_string()).or_default() += stored;
+            *self.state.stored_by_actor.entry(actor.to_string()).or_default() += stored;
         }
     }
 
@@ -227,10 +537,10 @@ impl ReplayServer {
     fn close_epoch_if_due(&mut self, chunk: &TransitionChunk) {
         let inserted = self.store.inserted_total();
         let last = inserted >= self.limiter.total_steps();
-        if self.epoch.closed || !(last || inserted.is_multiple_of(self.limiter.steps_per_epoch())) {
+        if self.state.epoch.closed || !(last || inserted.is_multiple_of(self.limiter.steps_per_epoch())) {
             return;
         }
-        let epoch = std::mem::take(&mut self.epoch);
+        let epoch = std::mem::take(&mut self.state.epoch);
         // The last epoch is tested once the learner has done every update the budget owes
         // (under async it is still catching up when the last transition arrives); under
         // sync every epoch is tested with exactly the sequential trainer's updates.
@@ -239,34 +549,52 @@ impl ReplayServer {
             Schedule::Async if last => self.limiter.due(inserted),
             Schedule::Async => 0,
         };
-        self.metrics.publish(MetricBody::Epoch {
-            epoch: epoch.index,
-            env_steps: inserted,
-            params_version: chunk.params_version,
-            min_updates,
-            train_returns: epoch.returns,
-            train_lengths: epoch.lengths,
-            last,
-        });
-        self.epoch = Epoch { index: epoch.index + 1, closed: last, ..Epoch::default() };
+        if !self.replaying {
+            self.metrics.publish(MetricBody::Epoch {
+                epoch: epoch.index,
+                env_steps: inserted,
+                params_version: chunk.params_version,
+                min_updates,
+                train_returns: epoch.returns,
+                train_lengths: epoch.lengths,
+                last,
+            });
+        }
+        self.state.epoch = Epoch { index: epoch.index + 1, closed: last, ..Epoch::default() };
         if last {
             info!(inserted, "the step budget is stored");
         }
+    }
+
+    /// Tells every actor with newly stored chunks how far it may forget, once the journal
+    /// holds them.
+    fn acknowledge(&mut self) -> anyhow::Result<()> {
+        if self.unacknowledged.is_empty() {
+            return Ok(());
+        }
+        if let Some(persistence) = &mut self.persistence {
+            persistence.journal.flush()?;
+        }
+        for (actor, (life, below)) in std::mem::take(&mut self.unacknowledged) {
+            let ack = InsertAck { life, below, budget_stored: self.state.epoch.closed };
+            if let Err(error) = self.context.put(&self.context.keys.replay_ack(&actor), &ack) {
+                warn!(actor, %error, "could not acknowledge chunks");
+            }
+        }
+        Ok(())
     }
 
     fn actor_gone(&mut self, actor: &str, now: Instant) {
         self.gone.insert(actor.to_string(), GoneActor { last_word: now, late_chunks: 0 });
     }
 
-    /// An actor restarted under the same id counts its episodes afresh, so what its last
-    /// life left open is cut at once.
+    /// The actor is back under the same id. A new life of it cuts what the old one left
+    /// open with its first chunk; the same life (a connection that came back) goes on.
     fn actor_back(&mut self, actor: &str) {
-        if let Some(gone) = self.gone.remove(actor) {
-            self.cut_open_episodes(actor, gone.late_chunks);
-        }
+        self.gone.remove(actor);
     }
 
-    fn cut_quiet_gone_actors(&mut self, now: Instant) {
+    fn cut_quiet_gone_actors(&mut self, now: Instant) -> anyhow::Result<()> {
         let quiet: Vec<String> = self
             .gone
             .iter()
@@ -275,26 +603,58 @@ impl ReplayServer {
             .collect();
         for actor in quiet {
             let gone = self.gone.remove(&actor).expect("listed above");
-            self.cut_open_episodes(&actor, gone.late_chunks);
+            if let Some(persistence) = &mut self.persistence {
+                persistence.journal.append(&Entry::Cut { actor: actor.clone() })?;
+            }
+            self.cut_open_episodes(&actor, gone.late_chunks)?;
         }
+        Ok(())
+    }
+
+    /// The first chunk of a new life of `actor`: what its earlier lives left open is cut.
+    fn cut_other_lives(&mut self, actor: &str, life: u64) -> anyhow::Result<()> {
+        let open: Vec<(String, u64, u64)> =
+            self.state.open.keys().filter(|(a, l, _)| a == actor && *l != life).cloned().collect();
+        for episode in open {
+            let key = self.state.open.remove(&episode).expect("listed above");
+            if self.store.truncate_episode(key) {
+                self.state.cut_short += 1;
+                if !self.replaying {
+                    info!(
+                        actor,
+                        episode = episode.2,
+                        "actor restarted: its last life's open episode is stored as truncated"
+                    );
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Marks the last stored step of what `actor` left open truncated. An actor that went
     /// between two episodes (after one's last step, before the next one's first) left none.
-    fn cut_open_episodes(&mut self, actor: &str, late_chunks: u64) {
-        let open: Vec<(String, u64)> = self.open.keys().filter(|(a, _)| a == actor).cloned().collect();
+    fn cut_open_episodes(&mut self, actor: &str, late_chunks: u64) -> anyhow::Result<()> {
+        let open: Vec<(String, u64, u64)> = self.state.open.keys().filter(|(a, _, _)| a == actor).cloned().collect();
         let mut cut = false;
         for episode in open {
-            let key = self.open.remove(&episode).expect("listed above");
+            let key = self.state.open.remove(&episode).expect("listed above");
             if self.store.truncate_episode(key) {
-                self.cut_short += 1;
+                self.state.cut_short += 1;
                 cut = true;
-                info!(actor, episode = episode.1, late_chunks, "actor gone: its open episode is stored as truncated");
+                if !self.replaying {
+                    info!(
+                        actor,
+                        episode = episode.2,
+                        late_chunks,
+                        "actor gone: its open episode is stored as truncated"
+                    );
+                }
             }
         }
-        if !cut {
+        if !cut && !self.replaying {
             info!(actor, late_chunks, "actor gone between episodes: nothing to truncate");
         }
+        Ok(())
     }
 
     fn answer(&mut self, query: &Query) {
@@ -317,16 +677,31 @@ impl ReplayServer {
         if self.store.len() < size.max(1) || !self.limiter.may_sample(inserted, request.drawn) {
             return SampleReply::NotYet { inserted };
         }
+        // A batch owed again is drawn with the numbers of its first draw. Under sync it is
+        // drawn from the transitions stored then, so it is that very batch, and so are the
+        // ones after it; under async from what is stored now, so the later ones are new.
+        let sync = self.schedule == Schedule::Sync;
+        let as_of = match self.state.draws.get(request.drawn) {
+            Some((position, first_inserted)) => {
+                self.rng.set_word_pos(position);
+                if sync { first_inserted } else { inserted }
+            }
+            None => inserted,
+        };
+        if !sync || self.state.draws.get(request.drawn).is_none() {
+            self.state.draws.record(request.drawn, self.rng.get_word_pos(), as_of);
+        }
         let (o, a) = (self.obs_dim, self.act_dim);
         let batch = match &mut self.batch {
             Some(b) if b.batch_size == size && b.history_length == l => b,
             slot => slot.insert(Batch::new(size, l, o, a)),
         };
-        if let Err(error) = self.store.sample(&mut self.rng, l, batch) {
+        if let Err(error) = self.store.sample_as_of(&mut self.rng, l, batch, as_of) {
             self.rejections.reject("replay/sample", &error);
             return SampleReply::NotYet { inserted };
         }
-        self.sampled += 1;
+        self.state.sampling_position = self.rng.get_word_pos();
+        self.state.sampled += 1;
         SampleReply::Batch(batch_message(batch, inserted))
     }
 
@@ -336,19 +711,180 @@ impl ReplayServer {
         }
         let seconds = self.last_report.elapsed().as_secs_f64();
         self.last_report = Instant::now();
-        let (inserted, sampled) = (self.store.inserted_total(), self.sampled);
+        let (inserted, sampled) = (self.store.inserted_total(), self.state.sampled);
+        let state = &self.state;
         self.metrics.publish(MetricBody::Replay {
             size: self.store.len() as u64,
             inserted,
             sampled,
             insert_rate: (inserted - self.reported.0) as f64 / seconds,
             sample_rate: (sampled - self.reported.1) as f64 / seconds,
-            cut_short: self.cut_short,
+            cut_short: state.cut_short,
             rejected: self.rejections.count(),
-            stored_by_actor: self.stored_by_actor.clone(),
+            stored_by_actor: state.stored_by_actor.clone(),
+            duplicates: state.duplicates,
+            gaps: state.gaps,
+            over_budget: state.over_budget,
+            snapshots: self.persistence.as_ref().map_or(0, |p| p.written),
         });
         self.reported = (inserted, sampled);
     }
+}
+
+/// Snapshots.
+impl ReplayServer {
+    fn snapshot_copying(&self) -> bool {
+        self.persistence.as_ref().is_some_and(|p| p.copying.is_some())
+    }
+
+    /// A snapshot being copied takes the slot the next insert overwrites first.
+    fn copy_ahead_of_insert(&mut self) {
+        let Some(persistence) = self.persistence.as_mut() else { return };
+        let Some(copying) = persistence.copying.as_mut() else { return };
+        while copying.copier.must_copy_before_insert(&self.store) {
+            match copying.copier.next_piece(&self.store, persistence.piece_slots) {
+                Some(piece) => copying.writer.send(piece),
+                None => break,
+            }
+        }
+    }
+
+    /// One round of snapshot work: start one when due, copy a piece of the one in hand, or
+    /// see the last one complete.
+    fn persist(&mut self, now: Instant) -> anyhow::Result<()> {
+        let Some(persistence) = &mut self.persistence else { return Ok(()) };
+        if persistence.writing.as_ref().is_some_and(|w| w.thread.is_finished()) {
+            let writing = persistence.writing.take().expect("checked above");
+            persistence.completed(writing);
+        }
+        if let Some(copying) = &mut persistence.copying {
+            if let Some(piece) = copying.copier.next_piece(&self.store, persistence.piece_slots) {
+                copying.writer.send(piece);
+            }
+            if copying.copier.done() {
+                let copying = persistence.copying.take().expect("checked above");
+                persistence.writing = Some(Writing {
+                    thread: copying.writer.finish(),
+                    journal: copying.journal,
+                    started: copying.started,
+                    transitions: copying.transitions,
+                });
+            }
+            return Ok(());
+        }
+        let replay = &self.context.config.replay;
+        let inserted = self.store.inserted_total() - persistence.inserted_at_last;
+        let due = (replay.snapshot_every_secs > 0
+            && now.duration_since(persistence.last_started) >= Duration::from_secs(replay.snapshot_every_secs))
+            || (replay.snapshot_every_inserts > 0 && inserted >= replay.snapshot_every_inserts);
+        if persistence.writing.is_none() && (due || self.snapshot_requested) {
+            self.snapshot_requested = false;
+            self.start_snapshot()?;
+        }
+        Ok(())
+    }
+
+    /// Starts a snapshot of the server as it is now; the journal starts its next generation.
+    fn start_snapshot(&mut self) -> anyhow::Result<()> {
+        let Some(persistence) = &mut self.persistence else { return Ok(()) };
+        persistence.journal.rotate()?;
+        let (head, copier) = SlotCopier::start(&self.store);
+        let header = Header {
+            identity: self.identity.clone(),
+            journal: persistence.journal.generation(),
+            state: self.state.clone(),
+            store: head,
+        };
+        let writer = SnapshotWriter::start(&persistence.dir, &header)?;
+        persistence.copying = Some(Copying {
+            copier,
+            writer,
+            journal: header.journal,
+            started: Instant::now(),
+            transitions: self.store.len(),
+        });
+        persistence.last_started = Instant::now();
+        persistence.inserted_at_last = self.store.inserted_total();
+        Ok(())
+    }
+
+    /// On the way out: a last snapshot of everything, written in full before returning.
+    pub fn snapshot_on_stop(&mut self) -> anyhow::Result<()> {
+        let Some(persistence) = &mut self.persistence else { return Ok(()) };
+        if let Some(writing) = persistence.writing.take() {
+            persistence.completed(writing);
+        }
+        // One begun is dropped (its thread removes its file); the last one covers more.
+        persistence.copying = None;
+        self.start_snapshot()?;
+        let persistence = self.persistence.as_mut().expect("checked above");
+        let mut copying = persistence.copying.take().expect("just started");
+        while let Some(piece) = copying.copier.next_piece(&self.store, persistence.piece_slots) {
+            copying.writer.send(piece);
+        }
+        let writing = Writing {
+            thread: copying.writer.finish(),
+            journal: copying.journal,
+            started: copying.started,
+            transitions: copying.transitions,
+        };
+        if !persistence.completed(writing) {
+            anyhow::bail!(
+                "the replay snapshot on stop failed; the journal in {} keeps its data",
+                persistence.dir.display()
+            );
+        }
+        Ok(())
+    }
+}
+
+impl Persistence {
+    /// Joins a snapshot's thread; once its file is in place the journals it covers go.
+    fn completed(&mut self, writing: Writing) -> bool {
+        let outcome = writing.thread.join().unwrap_or_else(|_| Err(anyhow::anyhow!("the snapshot thread panicked")));
+        match outcome {
+            Ok(bytes) => {
+                self.written += 1;
+                let seconds = writing.started.elapsed().as_secs_f64();
+                info!(
+                    transitions = writing.transitions,
+                    megabytes = bytes as f64 / 1e6,
+                    seconds,
+                    path = %self.dir.join(snapshot::FILE_NAME).display(),
+                    "replay snapshot written"
+                );
+                for generation in journal::generations(&self.dir).unwrap_or_default() {
+                    if generation < writing.journal {
+                        let _ = std::fs::remove_file(journal::path(&self.dir, generation));
+                    }
+                }
+                true
+            }
+            Err(failure) => {
+                error!("{failure:#}; the last snapshot and the journal are kept");
+                false
+            }
+        }
+    }
+}
+
+/// `--fresh`: the snapshot and journals go to `previous/` (replacing what was there).
+fn move_aside(dir: &Path) -> anyhow::Result<()> {
+    let previous = dir.join("previous");
+    let mut names: Vec<PathBuf> = journal::generations(dir)?.into_iter().map(|g| journal::path(dir, g)).collect();
+    names.push(dir.join(snapshot::FILE_NAME));
+    let names: Vec<PathBuf> = names.into_iter().filter(|p| p.exists()).collect();
+    if names.is_empty() {
+        return Ok(());
+    }
+    let _ = std::fs::remove_dir_all(&previous);
+    std::fs::create_dir_all(&previous).with_context(|| format!("creating {}", previous.display()))?;
+    for path in names {
+        let target = previous.join(path.file_name().expect("a file name"));
+        std::fs::rename(&path, &target).with_context(|| format!("moving {} aside", path.display()))?;
+    }
+    info!(previous = %previous.display(), "--fresh: the old snapshot and journal were moved aside; starting empty");
+    Ok(())
 }
 
 /// A filled batch as the protocol carries it.
@@ -386,7 +922,15 @@ mod tests {
     /// 100: under async 0.1 per transition (90 in all) with a tolerance of 5, under sync
     /// blocks of 50.
     fn server(schedule: &str) -> ReplayServer {
-        let overrides: Vec<String> = [
+        server_of_run(schedule, "replay-test")
+    }
+
+    fn server_of_run(schedule: &str, run: &str) -> ReplayServer {
+        server_with(schedule, run, &[])
+    }
+
+    fn server_with(schedule: &str, run: &str, extra: &[&str]) -> ReplayServer {
+        let mut overrides: Vec<String> = [
             "task=\"Pendulum\"",
             &format!("train.schedule=\"{schedule}\""),
             "train.total_steps=1000",
@@ -399,9 +943,10 @@ mod tests {
         ]
         .map(String::from)
         .into();
+        overrides.extend(extra.iter().map(|o| o.to_string()));
         let config = RunConfig::from_toml("test", "", &overrides).unwrap();
         let session = Connection::embedded(Vec::new()).open(Mode::Peer).unwrap();
-        let context = RunContext::new(session, "replay-test", config, StopSignal::default()).unwrap();
+        let context = RunContext::new(session, run, config, StopSignal::default()).unwrap();
         ReplayServer::new(&context, "replay0").unwrap()
     }
 
@@ -417,8 +962,8 @@ mod tests {
         chunk
     }
 
-    fn steps(actor: &str, episode: u64, n: usize) -> Vec<u8> {
-        encode(&chunk(actor, episode, n))
+    fn steps(actor: &str, episode: u64, n: usize) -> TransitionChunk {
+        chunk(actor, episode, n)
     }
 
     /// Stores `n` more Pendulum transitions of one episode.
@@ -452,7 +997,7 @@ mod tests {
         let (drawn, reply) = draw(&mut server, 40);
         assert_eq!(drawn, 90, "the resumed learner gets the 50 batches it owes, not the 30 the server has left");
         assert!(matches!(reply, SampleReply::Finished { inserted: 1000 }), "{reply:?}");
-        assert_eq!(server.sampled, 110, "what was handed out, lost batches included");
+        assert_eq!(server.state.sampled, 110, "what was handed out, lost batches included");
     }
 
     #[test]
@@ -486,10 +1031,10 @@ mod tests {
         server.actor_gone("actor1", start);
         let late = start + Duration::from_millis(500);
         server.insert(&steps("actor1", 7, 2), late);
-        server.cut_quiet_gone_actors(late + GONE_ACTOR_QUIET - Duration::from_millis(1));
-        assert_eq!((server.cut_short, server.store.episode_end(4)), (0, None), "still within the quiet period");
-        server.cut_quiet_gone_actors(late + GONE_ACTOR_QUIET);
-        assert_eq!(server.cut_short, 1);
+        server.cut_quiet_gone_actors(late + GONE_ACTOR_QUIET - Duration::from_millis(1)).unwrap();
+        assert_eq!((server.state.cut_short, server.store.episode_end(4)), (0, None), "still within the quiet period");
+        server.cut_quiet_gone_actors(late + GONE_ACTOR_QUIET).unwrap();
+        assert_eq!(server.state.cut_short, 1);
         assert_eq!(server.store.episode_end(2), None, "the late steps continue the episode");
         assert_eq!(server.store.episode_end(4), Some(EpisodeEnd::Truncated));
     }
@@ -501,23 +1046,225 @@ mod tests {
         let mut last = chunk("actor1", 7, 1);
         last.truncated = vec![true];
         server.insert(&steps("actor1", 7, 2), start);
-        server.insert(&encode(&last), start);
+        server.insert(&last, start);
         server.actor_gone("actor1", start);
-        server.cut_quiet_gone_actors(start + GONE_ACTOR_QUIET);
-        assert_eq!(server.cut_short, 0, "the time limit already closed the episode");
-        assert!(server.gone.is_empty() && server.open.is_empty());
+        server.cut_quiet_gone_actors(start + GONE_ACTOR_QUIET).unwrap();
+        assert_eq!(server.state.cut_short, 0, "the time limit already closed the episode");
+        assert!(server.gone.is_empty() && server.state.open.is_empty());
     }
 
     #[test]
-    fn an_actor_back_under_its_old_id_has_its_last_lifes_episode_cut_at_once() {
+    fn a_new_life_of_an_actor_cuts_what_its_last_life_left_open() {
         let mut server = server("async");
         let start = Instant::now();
-        server.insert(&steps("actor1", 7, 3), start);
+        server.receive(encode(&steps("actor1", 7, 3)), start).unwrap();
         server.actor_gone("actor1", start);
         server.actor_back("actor1");
-        assert_eq!((server.cut_short, server.store.episode_end(2)), (1, Some(EpisodeEnd::Truncated)));
-        server.insert(&steps("actor1", 0, 2), start);
-        server.cut_quiet_gone_actors(start + 2 * GONE_ACTOR_QUIET);
-        assert_eq!((server.cut_short, server.store.episode_end(4)), (1, None), "the new life's episode stays open");
+        assert_eq!(server.state.cut_short, 0, "the same life may go on after a reconnection");
+        let mut reborn = steps("actor1", 0, 2);
+        reborn.life = 1;
+        server.receive(encode(&reborn), start).unwrap();
+        assert_eq!((server.state.cut_short, server.store.episode_end(2)), (1, Some(EpisodeEnd::Truncated)));
+        server.cut_quiet_gone_actors(start + 2 * GONE_ACTOR_QUIET).unwrap();
+        assert_eq!(
+            (server.state.cut_short, server.store.episode_end(4)),
+            (1, None),
+            "the new life's episode stays open"
+        );
+    }
+
+    #[test]
+    fn each_chunk_is_stored_once_however_often_and_in_whatever_order_it_comes() {
+        let mut server = server("async");
+        let now = Instant::now();
+        let numbered = |seq: u64, oldest_kept: u64| TransitionChunk { seq, oldest_kept, ..steps("actor1", 0, 10) };
+        for seq in [0, 1, 1, 0, 3, 2, 3] {
+            server.receive(encode(&numbered(seq, 0)), now).unwrap();
+        }
+        assert_eq!(server.store.inserted_total(), 40, "chunks 0 to 3, once each");
+        assert_eq!(server.state.duplicates, 3);
+        assert_eq!(server.unacknowledged["actor1"], (0, 4), "everything below 4 is stored");
+        // The actor dropped 4 and 5 unacknowledged: it keeps nothing below 6.
+        server.receive(encode(&numbered(7, 6)), now).unwrap();
+        assert_eq!((server.state.gaps, server.unacknowledged["actor1"]), (2, (0, 6)), "7 waits for 6");
+        server.receive(encode(&numbered(6, 6)), now).unwrap();
+        assert_eq!((server.store.inserted_total(), server.unacknowledged["actor1"]), (60, (0, 8)));
+    }
+
+    #[test]
+    fn a_batch_owed_again_is_the_batch_first_drawn() {
+        let mut server = server("sync");
+        let request = |drawn| SampleRequest { batch_size: 10, history_length: 2, drawn };
+        // Distinct transitions, so that a batch names the slots it drew.
+        for i in 0..600 {
+            let mut step = chunk("actor0", 0, 1);
+            step.reward = vec![i as f32];
+            server.insert(&step, Instant::now());
+        }
+        let rewards = |reply: SampleReply| match reply {
+            SampleReply::Batch(batch) => batch.rew,
+            other => panic!("{other:?}"),
+        };
+        let first: Vec<Vec<f32>> = (0..30).map(|drawn| rewards(server.sample(&request(drawn)))).collect();
+        // The learner kept 12 of them, and the store grew meanwhile (it cannot under sync,
+        // but the batches must not see it if it did).
+        insert(&mut server, 0, 50);
+        let again: Vec<Vec<f32>> = (12..30).map(|drawn| rewards(server.sample(&request(drawn)))).collect();
+        assert_eq!(again, first[12..]);
+        assert!(first[0] != first[1], "batches differ from each other");
+    }
+
+    /// Chunk `seq` of actor1's life 5: 20 transitions, every fourth chunk ending an episode.
+    fn numbered(seq: u64) -> Vec<u8> {
+        let mut chunk = chunk("actor1", seq / 4, 20);
+        (chunk.life, chunk.seq) = (5, seq);
+        chunk.reward = (0..20).map(|i| (seq * 20 + i) as f32).collect();
+        if seq % 4 == 3 {
+            chunk.truncated[19] = true;
+        }
+        encode(&chunk)
+    }
+
+    fn with_data(server: &mut ReplayServer, dir: &Path, fresh: bool) -> anyhow::Result<()> {
+        server.open_data_dir(&DataDir { path: dir.to_path_buf(), fresh })
+    }
+
+    /// Every batch of a few requests, by their rewards (which name the transitions).
+    fn rewards_of(server: &mut ReplayServer, from: u64) -> Vec<Vec<f32>> {
+        (from..from + 8)
+            .map(|drawn| match server.sample(&SampleRequest { batch_size: 10, history_length: 3, drawn }) {
+                SampleReply::Batch(batch) => batch.rew,
+                other => panic!("{other:?}"),
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_restarted_server_has_its_snapshot_and_journal_and_goes_on_alike() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut first = server("async");
+        with_data(&mut first, dir.path(), false).unwrap();
+        for seq in 0..20 {
+            first.receive(numbered(seq), Instant::now()).unwrap();
+        }
+        first.snapshot_on_stop().unwrap();
+        for seq in 20..30 {
+            first.receive(numbered(seq), Instant::now()).unwrap();
+        }
+        first.acknowledge().unwrap();
+        // Killed while writing its next snapshot: a torn temporary file is left behind.
+        std::fs::write(dir.path().join("snapshot.bin.tmp"), b"RCREPLAY torn").unwrap();
+        let mut second = server("async");
+        with_data(&mut second, dir.path(), false).unwrap();
+        assert_eq!(second.store.inserted_total(), 600, "the snapshot's 400 and the journal's 200");
+        assert_eq!(second.state, first.state);
+        for seq in 25..31 {
+            second.receive(numbered(seq), Instant::now()).unwrap();
+            first.receive(numbered(seq), Instant::now()).unwrap();
+        }
+        assert_eq!(second.state.duplicates, 5, "chunks 25 to 29 were stored before the restart");
+        assert_eq!(rewards_of(&mut second, 0), rewards_of(&mut first, 0));
+        assert_eq!(second.state, first.state);
+    }
+
+    #[test]
+    fn a_snapshot_taken_under_inserts_is_the_store_when_it_began() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut server = server_with("async", "replay-test", &["replay.capacity=700", "train.total_steps=5000"]);
+        with_data(&mut server, dir.path(), false).unwrap();
+        server.persistence.as_mut().unwrap().piece_slots = 30;
+        for seq in 0..45 {
+            server.receive(numbered(seq), Instant::now()).unwrap();
+        }
+        server.start_snapshot().unwrap();
+        let at_start = server.store.clone();
+        let mut seq = 45;
+        while server.persistence.as_ref().unwrap().writing.is_none() {
+            // Inserts (20 a chunk) overwrite the oldest slots faster than the pieces (30 a
+            // round) are copied: the copy must keep ahead of them.
+            server.receive(numbered(seq), Instant::now()).unwrap();
+            seq += 1;
+            server.persist(Instant::now()).unwrap();
+        }
+        let writing = server.persistence.as_mut().unwrap().writing.take().unwrap();
+        assert!(server.persistence.as_mut().unwrap().completed(writing));
+        let (_, loaded) = snapshot::load(&dir.path().join(snapshot::FILE_NAME), &server.identity).unwrap();
+        let draw = |store: &EpisodeStore| {
+            let mut rng = Seeds::new(11).rng(Stream::Sampling);
+            let mut batch = Batch::new(64, 5, 3, 1);
+            (0..4)
+                .map(|_| {
+                    store.sample(&mut rng, 5, &mut batch).unwrap();
+                    (batch.rew.clone(), batch.hist_len.clone())
+                })
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(draw(&loaded), draw(&at_start));
+        assert!(server.store.inserted_total() >= at_start.inserted_total() + 300, "inserts went on");
+    }
+
+    #[test]
+    fn an_unreadable_snapshot_is_refused_by_name_and_fresh_starts_over() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut original = server("async");
+        with_data(&mut original, dir.path(), false).unwrap();
+        for seq in 0..8 {
+            original.receive(numbered(seq), Instant::now()).unwrap();
+        }
+        original.snapshot_on_stop().unwrap();
+        let path = dir.path().join(snapshot::FILE_NAME);
+        let good = std::fs::read(&path).unwrap();
+        let mut flipped = good.clone();
+        flipped[good.len() / 2] ^= 0x10;
+        let cases: [(&str, Vec<u8>, &str); 3] = [
+            ("truncated", good[..good.len() - 100].to_vec(), "truncated"),
+            ("flipped", flipped, "checksum mismatch: the file is corrupted"),
+            ("foreign", b"PK\x03\x04 a zip file, not a snapshot".to_vec(), "not a Recall replay snapshot"),
+        ];
+        for (case, bytes, expected) in cases {
+            std::fs::write(&path, bytes).unwrap();
+            let error = with_data(&mut server("async"), dir.path(), false).unwrap_err();
+            let message = format!("{error:#}");
+            assert!(message.contains(expected) && message.contains("snapshot.bin"), "{case}: {message}");
+            assert!(message.contains("--fresh"), "{case}: says how to start over: {message}");
+        }
+        std::fs::write(&path, &good).unwrap();
+        let error = with_data(&mut server_of_run("async", "another-run"), dir.path(), false).unwrap_err();
+        assert!(format!("{error:#}").contains("a snapshot of run `replay-test`"), "{error:#}");
+
+        let mut fresh = server_of_run("async", "another-run");
+        with_data(&mut fresh, dir.path(), true).unwrap();
+        assert_eq!(fresh.store.inserted_total(), 0);
+        assert_eq!(std::fs::read(dir.path().join("previous").join(snapshot::FILE_NAME)).unwrap(), good, "kept aside");
+    }
+
+    /// The role itself on an embedded session: a burst of chunks, far more than one round
+    /// handles, is stored whole and acknowledged to the last.
+    #[test]
+    fn a_burst_of_chunks_is_stored_and_acknowledged_whole() {
+        let config =
+            RunConfig::from_toml("test", "", &["task=\"Pendulum\"".into(), "train.total_steps=100000".into()]).unwrap();
+        let session = Connection::embedded(Vec::new()).open(Mode::Peer).unwrap();
+        let context = RunContext::new(session, "burst", config, StopSignal::default()).unwrap();
+        let acks = context.session.declare_subscriber(context.keys.replay_ack("actor1")).wait().unwrap();
+        std::thread::scope(|scope| {
+            let role = scope.spawn(|| run(&context, "replay0", None));
+            crate::all_in_one::wait_until_alive(&context, &[Role::Replay]);
+            let chunks = 3 * EVENTS_PER_ROUND as u64;
+            for seq in 0..chunks {
+                let chunk = TransitionChunk { life: 5, seq, oldest_kept: 0, ..chunk("actor1", seq / 10, 4) };
+                context.put_bulk(&context.keys.replay_insert(), &chunk).unwrap();
+            }
+            let deadline = Instant::now() + Duration::from_secs(20);
+            let mut below = 0;
+            while below < chunks && Instant::now() < deadline {
+                if let Ok(Some(sample)) = acks.recv_timeout(Duration::from_millis(100)) {
+                    below = recall_proto::decode::<InsertAck>(&sample.payload().to_bytes()).unwrap().below;
+                }
+            }
+            context.stop.stop();
+            role.join().unwrap().unwrap();
+            assert_eq!(below, chunks, "every chunk of the burst is stored and acknowledged");
+        });
     }
 }

@@ -52,6 +52,21 @@ impl StopSignal {
     }
 }
 
+/// Set by a `control` Snapshot message; the replay server takes it.
+#[derive(Debug, Clone, Default)]
+pub struct SnapshotRequest(Arc<AtomicBool>);
+
+impl SnapshotRequest {
+    pub fn request(&self) {
+        self.0.store(true, Ordering::SeqCst);
+    }
+
+    /// Whether a snapshot was asked for since the last call.
+    pub fn take(&self) -> bool {
+        self.0.swap(false, Ordering::SeqCst)
+    }
+}
+
 /// What every role of a run shares.
 #[derive(Clone)]
 pub struct RunContext {
@@ -59,13 +74,15 @@ pub struct RunContext {
     pub keys: Keys,
     pub config: RunConfig,
     pub stop: StopSignal,
+    pub snapshot: SnapshotRequest,
 }
 
 impl RunContext {
     /// The context of run `run` on `session`; `control` Stop messages set `stop`.
     pub fn new(session: Session, run: &str, config: RunConfig, stop: StopSignal) -> anyhow::Result<Self> {
         let keys = Keys::new(run)?;
-        let signal = stop.clone();
+        let (signal, snapshot) = (stop.clone(), SnapshotRequest::default());
+        let asked = snapshot.clone();
         session
             .declare_subscriber(keys.control())
             .callback(move |sample| match decode::<Control>(&sample.payload().to_bytes()) {
@@ -73,12 +90,13 @@ impl RunContext {
                     info!(%reason, "stop requested");
                     signal.stop();
                 }
+                Ok(Control::Snapshot) => asked.request(),
                 Err(error) => warn!(%error, "ignored a malformed control message"),
             })
             .background()
             .wait()
             .map_err(zenoh_error)?;
-        Ok(Self { session, keys, config, stop })
+        Ok(Self { session, keys, config, stop, snapshot })
     }
 
     /// Sends a binary message. Unlike metrics it is never dropped under congestion: the
@@ -93,7 +111,11 @@ impl RunContext {
 
     /// Transition chunks: bulk data that yields to steps, samples and parameters.
     pub fn put_bulk<M: Message>(&self, key: &str, message: &M) -> anyhow::Result<()> {
-        self.put_at(key, encode(message), Priority::DataLow)
+        self.put_bulk_bytes(key, encode(message))
+    }
+
+    pub fn put_bulk_bytes(&self, key: &str, bytes: Vec<u8>) -> anyhow::Result<()> {
+        self.put_at(key, bytes, Priority::DataLow)
     }
 
     fn put_at(&self, key: &str, bytes: Vec<u8>, priority: Priority) -> anyhow::Result<()> {

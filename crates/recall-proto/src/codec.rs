@@ -17,7 +17,7 @@ use bincode::config::{Configuration, Fixint, Limit, LittleEndian};
 use crate::messages::{Kind, Message, Problem};
 
 /// Bumped whenever a message's layout changes.
-pub const PROTOCOL_VERSION: u16 = 3;
+pub const PROTOCOL_VERSION: u16 = 4;
 
 /// The envelope's first two bytes.
 pub const MAGIC: [u8; 2] = *b"RC";

@@ -50,6 +50,11 @@ impl Keys {
         format!("{}/replay/insert", self.root)
     }
 
+    /// Replay → the actor `actor`: [`InsertAck`](crate::InsertAck)s.
+    pub fn replay_ack(&self, actor: &str) -> String {
+        format!("{}/replay/ack/{actor}", self.root)
+    }
+
     /// Queryable of the replay server: [`SampleRequest`](crate::SampleRequest) →
     /// [`SampleReply`](crate::SampleReply).
     pub fn replay_sample(&self) -> String {

@@ -16,7 +16,7 @@ pub mod metrics;
 pub use codec::{DecodeError, MAGIC, MAX_MESSAGE_BYTES, PROTOCOL_VERSION, decode, encode};
 pub use keys::{BadKeyChunk, Keys, check_chunk};
 pub use messages::{
-    BatchMsg, ClaimReply, ClaimRequest, Control, EnvCommand, EnvReply, EpisodeSummary, Kind, Message, ParamSnapshot,
-    Problem, SampleReply, SampleRequest, StepCommand, StepOutcome, TaskSpecMsg, TransitionChunk,
+    BatchMsg, ClaimReply, ClaimRequest, Control, EnvCommand, EnvReply, EpisodeSummary, InsertAck, Kind, Message,
+    ParamSnapshot, Problem, SampleReply, SampleRequest, StepCommand, StepOutcome, TaskSpecMsg, TransitionChunk,
 };
 pub use metrics::{Metric, MetricBody, UpdateMetrics};

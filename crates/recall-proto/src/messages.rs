@@ -18,6 +18,7 @@ pub enum Kind {
     SampleReply = 7,
     ParamSnapshot = 8,
     Control = 9,
+    InsertAck = 10,
 }
 
 impl Kind {
@@ -33,6 +34,7 @@ impl Kind {
             SampleReply,
             ParamSnapshot,
             Control,
+            InsertAck,
         ]
         .into_iter()
         .find(|k| *k as u8 == byte)
@@ -129,7 +131,17 @@ pub enum StepOutcome {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TransitionChunk {
     pub actor: String,
-    /// The actor's own episode counter; the replay server keys episodes by (actor, episode).
+    /// A random number the actor draws when it starts: chunks of another life of the same
+    /// actor id are new even where their `seq` repeats.
+    pub life: u64,
+    /// The actor's count of chunks sent in this life, from 0. A chunk sent again keeps its
+    /// number, so the replay server stores each one once.
+    pub seq: u64,
+    /// The oldest chunk number the actor still keeps: those below it were acknowledged, or
+    /// dropped unacknowledged and will never come.
+    pub oldest_kept: u64,
+    /// The actor's own episode counter; the replay server keys episodes by
+    /// (actor, life, episode).
     pub episode: u64,
     /// The parameter version the actor acted with at the end of the chunk.
     pub params_version: u64,
@@ -157,9 +169,13 @@ pub struct EpisodeSummary {
 
 impl TransitionChunk {
     /// A chunk with no transitions yet, of `actor`'s episode `episode`.
+    /// `life`, `seq` and `oldest_kept` are 0: the actor numbers a chunk when it sends it.
     pub fn empty(actor: &str, episode: u64, params_version: u64, obs_dim: usize, act_dim: usize) -> Self {
         Self {
             actor: actor.to_string(),
+            life: 0,
+            seq: 0,
+            oldest_kept: 0,
             episode,
             params_version,
             obs_dim: obs_dim as u32,
@@ -193,6 +209,17 @@ impl TransitionChunk {
             && self.terminated.len() == n
             && self.truncated.len() == n
     }
+}
+
+/// Replay → actor (`replay/ack/<actor>`): every chunk of `life` numbered below `below` is
+/// stored (and, when the replay server keeps a data directory, written to its journal), so
+/// the actor may forget them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct InsertAck {
+    pub life: u64,
+    pub below: u64,
+    /// The run's step budget is stored: nothing more will be, so the actor stops acting.
+    pub budget_stored: bool,
 }
 
 /// Learner → replay (query on `replay/sample`).
@@ -285,6 +312,8 @@ pub struct ParamSnapshot {
 pub enum Control {
     /// Finish what is in hand and exit.
     Stop { reason: String },
+    /// Replay servers write a snapshot of their store now; everyone else ignores it.
+    Snapshot,
 }
 
 impl Message for ClaimRequest {
@@ -436,6 +465,13 @@ fn data_ends_beyond(buffer: &[u8]) -> bool {
     entries.values().filter_map(|info| info.get("data_offsets")?.get(1)?.as_u64()).any(|end| end > buffer.len() as u64)
 }
 
+impl Message for InsertAck {
+    const KIND: Kind = Kind::InsertAck;
+    fn problem(&self) -> Option<Problem> {
+        None
+    }
+}
+
 impl Message for Control {
     const KIND: Kind = Kind::Control;
     fn problem(&self) -> Option<Problem> {
@@ -449,10 +485,10 @@ mod tests {
 
     #[test]
     fn kind_bytes_round_trip_and_unknown_bytes_are_none() {
-        for byte in 1..=9 {
+        for byte in 1..=10 {
             assert_eq!(Kind::from_byte(byte).map(|k| k as u8), Some(byte));
         }
         assert_eq!(Kind::from_byte(0), None);
-        assert_eq!(Kind::from_byte(10), None);
+        assert_eq!(Kind::from_byte(11), None);
     }
 }

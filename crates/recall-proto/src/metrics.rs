@@ -39,6 +39,18 @@ pub enum MetricBody {
         /// Environment instances that stopped answering, so far.
         env_timeouts: u64,
         rejected: u64,
+        /// Transitions sent to the replay server (each counted once, however often sent).
+        #[serde(default)]
+        sent: u64,
+        /// Transitions sent and not yet acknowledged.
+        #[serde(default)]
+        unacked: u64,
+        /// Chunks sent again for want of an acknowledgement.
+        #[serde(default)]
+        resent: u64,
+        /// Transitions dropped unacknowledged because more than `node.unacked_limit` waited.
+        #[serde(default)]
+        dropped_unacked: u64,
     },
     /// Env server, about once a second.
     Env { instances: u32, claimed: u32, steps: u64, rejected: u64 },
@@ -56,6 +68,18 @@ pub enum MetricBody {
         /// Transitions stored from each actor, by actor id.
         #[serde(default)]
         stored_by_actor: BTreeMap<String, u64>,
+        /// Chunks that came again (resent before their acknowledgement) and were not stored again.
+        #[serde(default)]
+        duplicates: u64,
+        /// Chunks never received: numbers the actors skipped (dropped by them, unacknowledged).
+        #[serde(default)]
+        gaps: u64,
+        /// Transitions that came after the step budget was stored.
+        #[serde(default)]
+        over_budget: u64,
+        /// Snapshots written since this server started.
+        #[serde(default)]
+        snapshots: u64,
     },
     /// Replay server: the run's step count passed the end of an epoch. Carries the
     /// training episodes that ended in it; evaluators test `params_version`.

@@ -60,6 +60,9 @@ fn chunk(n: usize, episode_end: Option<EpisodeSummary>, cut_short: bool) -> Tran
     let values = |len: usize, scale: f32| (0..len).map(|i| i as f32 * scale).collect::<Vec<_>>();
     TransitionChunk {
         actor: "actor-3".into(),
+        life: 0x0123_4567_89ab_cdef,
+        seq: 17,
+        oldest_kept: 12,
         episode: 4,
         params_version: 9,
         obs_dim: 2,
@@ -141,6 +144,10 @@ fn control() -> Control {
     Control::Stop { reason: "operator asked".into() }
 }
 
+fn insert_ack() -> InsertAck {
+    InsertAck { life: 0x0123_4567_89ab_cdef, below: 13, budget_stored: true }
+}
+
 /// One encoding of every message type and every enum variant.
 static SAMPLES: LazyLock<Vec<(Kind, Vec<u8>)>> = LazyLock::new(|| {
     let mut all = vec![
@@ -149,6 +156,8 @@ static SAMPLES: LazyLock<Vec<(Kind, Vec<u8>)>> = LazyLock::new(|| {
         (Kind::SampleRequest, encode(&SampleRequest { batch_size: 100, history_length: 5, drawn: 2950 })),
         (Kind::ParamSnapshot, encode(&param_snapshot())),
         (Kind::Control, encode(&control())),
+        (Kind::Control, encode(&Control::Snapshot)),
+        (Kind::InsertAck, encode(&insert_ack())),
     ];
     all.extend(env_commands().iter().map(|m| (Kind::EnvCommand, encode(m))));
     all.extend(env_replies().iter().map(|m| (Kind::EnvReply, encode(m))));
@@ -157,7 +166,7 @@ static SAMPLES: LazyLock<Vec<(Kind, Vec<u8>)>> = LazyLock::new(|| {
     all
 });
 
-const KINDS: [Kind; 9] = [
+const KINDS: [Kind; 10] = [
     Kind::ClaimRequest,
     Kind::ClaimReply,
     Kind::EnvCommand,
@@ -167,6 +176,7 @@ const KINDS: [Kind; 9] = [
     Kind::SampleReply,
     Kind::ParamSnapshot,
     Kind::Control,
+    Kind::InsertAck,
 ];
 
 /// Decodes `bytes` as `M`; a success must be a valid message that re-encodes to exactly
@@ -190,6 +200,7 @@ fn check_decode_as(kind: Kind, bytes: &[u8]) -> Result<(), DecodeError> {
         Kind::SampleReply => check_decode::<SampleReply>(bytes),
         Kind::ParamSnapshot => check_decode::<ParamSnapshot>(bytes),
         Kind::Control => check_decode::<Control>(bytes),
+        Kind::InsertAck => check_decode::<InsertAck>(bytes),
     }
 }
 
@@ -308,15 +319,15 @@ fn wrong_and_unknown_kinds_are_refused() {
     );
     let message = decode::<EnvCommand>(&reply).unwrap_err().to_string();
     assert_eq!(message, "message kind 4 (EnvReply), expected EnvCommand");
-    for unknown in [0u8, 10, 255] {
+    for unknown in [0u8, 11, 255] {
         let mut bytes = encode(&control());
         bytes[4] = unknown;
         assert_eq!(decode::<Control>(&bytes), Err(DecodeError::WrongKind { found: unknown, expected: Kind::Control }));
     }
     let mut bytes = encode(&control());
-    bytes[4] = 10;
+    bytes[4] = 11;
     let message = decode::<Control>(&bytes).unwrap_err().to_string();
-    assert_eq!(message, "message kind 10 (no kind of this protocol), expected Control");
+    assert_eq!(message, "message kind 11 (no kind of this protocol), expected Control");
 }
 
 #[test]
@@ -626,7 +637,7 @@ fn hex(text: &str) -> Vec<u8> {
 #[test]
 fn documented_hex_examples_match_the_encoder() {
     let command = EnvCommand { actor: "a1".into(), episode: 7, step: 3, command: StepCommand::Act(vec![1.0, -0.5]) };
-    let expected = hex("52 43 03 00 03
+    let expected = hex("52 43 04 00 03
         02 00 00 00 00 00 00 00  61 31
         07 00 00 00 00 00 00 00
         03 00 00 00
@@ -636,7 +647,7 @@ fn documented_hex_examples_match_the_encoder() {
     assert_eq!(decode::<EnvCommand>(&expected), Ok(command));
 
     let request = SampleRequest { batch_size: 100, history_length: 5, drawn: 2950 };
-    let expected = hex("52 43 03 00 06  64 00 00 00  05 00 00 00  86 0b 00 00 00 00 00 00");
+    let expected = hex("52 43 04 00 06  64 00 00 00  05 00 00 00  86 0b 00 00 00 00 00 00");
     assert_eq!(encode(&request), expected);
     assert_eq!(decode::<SampleRequest>(&expected), Ok(request));
 }
@@ -691,6 +702,9 @@ fn documented_layout_matches_encoder() {
             encode(&chunk(1, Some(EpisodeSummary { ret: -12.5, len: 200 }), true)),
             Wire::new(Kind::TransitionChunk)
                 .str("actor-3")
+                .u64(0x0123_4567_89ab_cdef)
+                .u64(17)
+                .u64(12)
                 .u64(4)
                 .u64(9)
                 .u32(2)
@@ -711,6 +725,9 @@ fn documented_layout_matches_encoder() {
             encode(&chunk(0, None, false)),
             Wire::new(Kind::TransitionChunk)
                 .str("actor-3")
+                .u64(0x0123_4567_89ab_cdef)
+                .u64(17)
+                .u64(12)
                 .u64(4)
                 .u64(9)
                 .u32(2)
@@ -758,6 +775,8 @@ fn documented_layout_matches_encoder() {
             Wire::new(Kind::ParamSnapshot).u64(3).u64(1500).bytes(&[1, 2, 3]).0,
         ),
         (encode(&control()), Wire::new(Kind::Control).variant(0).str("operator asked").0),
+        (encode(&Control::Snapshot), Wire::new(Kind::Control).variant(1).0),
+        (encode(&insert_ack()), Wire::new(Kind::InsertAck).u64(0x0123_4567_89ab_cdef).u64(13).bool(true).0),
     ];
     for (encoded, documented) in layouts {
         assert_eq!(encoded, documented);
@@ -786,7 +805,7 @@ fn documented_sizes_match_the_encoder() {
     for c in chunks() {
         let (n, o, act) = (c.len(), c.obs_dim as usize, c.act_dim as usize);
         let summary = if c.episode_end.is_some() { 12 } else { 0 };
-        assert_eq!(encode(&c).len(), 87 + a + 8 * n * o + 4 * n * act + 6 * n + summary);
+        assert_eq!(encode(&c).len(), 111 + a + 8 * n * o + 4 * n * act + 6 * n + summary);
     }
     assert_eq!(encode(&SampleRequest { batch_size: 1, history_length: 2, drawn: 0 }).len(), 21);
     for (b, l, o, act) in [(1, 1, 1, 1), (3, 2, 2, 1), (2, 0, 3, 1), (4, 5, 0, 2)] {
@@ -799,12 +818,17 @@ fn documented_sizes_match_the_encoder() {
     let snapshot = param_snapshot();
     assert_eq!(encode(&snapshot).len(), 29 + snapshot.safetensors.len());
     assert_eq!(encode(&control()).len(), 17 + len("operator asked"));
+    assert_eq!(encode(&Control::Snapshot).len(), 9);
+    assert_eq!(encode(&insert_ack()).len(), 22);
 }
 
 /// The size formula of docs/protocol.md for a transition chunk.
 fn documented_chunk_len(c: &TransitionChunk) -> usize {
     let vec = |entries: usize, width: usize| 8 + entries * width;
     5 + vec(c.actor.len(), 1)
+        + 8
+        + 8
+        + 8
         + 8
         + 8
         + 4
@@ -859,6 +883,10 @@ fn metric_bodies() -> Vec<(&'static str, MetricBody)> {
                 steps_per_sec: 412.5,
                 env_timeouts: 0,
                 rejected: 1,
+                sent: 600,
+                unacked: 50,
+                resent: 0,
+                dropped_unacked: 0,
             },
         ),
         ("env", MetricBody::Env { instances: 4, claimed: 2, steps: 1200, rejected: 0 }),
@@ -873,6 +901,10 @@ fn metric_bodies() -> Vec<(&'static str, MetricBody)> {
                 cut_short: 1,
                 rejected: 2,
                 stored_by_actor: [("actor0".to_string(), 600), ("actor1".to_string(), 400)].into(),
+                duplicates: 3,
+                gaps: 0,
+                over_budget: 0,
+                snapshots: 1,
             },
         ),
         (
@@ -950,9 +982,33 @@ fn metric_json_uses_the_documented_field_names() {
     };
     let documented: [&[&str]; 9] = [
         &["actor_steps", "episode", "length", "params_version", "return"],
-        &["env_timeouts", "episodes", "params_version", "rejected", "steps", "steps_per_sec"],
+        &[
+            "dropped_unacked",
+            "env_timeouts",
+            "episodes",
+            "params_version",
+            "rejected",
+            "resent",
+            "sent",
+            "steps",
+            "steps_per_sec",
+            "unacked",
+        ],
         &["claimed", "instances", "rejected", "steps"],
-        &["cut_short", "insert_rate", "inserted", "rejected", "sample_rate", "sampled", "size", "stored_by_actor"],
+        &[
+            "cut_short",
+            "duplicates",
+            "gaps",
+            "insert_rate",
+            "inserted",
+            "over_budget",
+            "rejected",
+            "sample_rate",
+            "sampled",
+            "size",
+            "snapshots",
+            "stored_by_actor",
+        ],
         &["env_steps", "epoch", "last", "min_updates", "params_version", "train_lengths", "train_returns"],
         &["params_version", "rejected", "skipped_non_finite", "updates", "updates_per_sec", "wait_share"],
         &["epoch", "reports", "updates"],
@@ -1060,6 +1116,9 @@ fn finite_chunk() -> impl Strategy<Value = TransitionChunk> {
                     cut_short,
                 )| TransitionChunk {
                     actor,
+                    life: 1,
+                    seq: 2,
+                    oldest_kept: 1,
                     episode,
                     params_version,
                     obs_dim,

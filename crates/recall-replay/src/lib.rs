@@ -9,7 +9,8 @@
 //! # Layout
 //!
 //! - [`store`]: [`EpisodeStore`], the bounded ring that keeps each episode's chain of steps
-//!   while rollout workers insert interleaved episodes, and samples batches from it.
+//!   while rollout workers insert interleaved episodes, and samples batches from it; its
+//!   image ([`StoreHead`] and [`Piece`]s) is what the replay server's snapshots hold.
 //! - [`batch`]: [`Batch`], the learner's input, with the table of every buffer's shape and the
 //!   padding convention.
 //! - [`history`]: [`History`], the actor's window over the running episode.
@@ -22,4 +23,7 @@ pub mod store;
 
 pub use batch::Batch;
 pub use history::{History, HistoryError};
-pub use store::{EpisodeEnd, EpisodeStore, SampleError, StoreError, Transition};
+pub use store::{
+    EpisodeEnd, EpisodeStore, ImageError, Piece, PieceView, Restoring, SampleError, SlotCopier, StoreError, StoreHead,
+    Transition,
+};

@@ -21,6 +21,9 @@ use thiserror::Error;
 
 use crate::Batch;
 
+mod image;
+pub use image::{ImageError, Piece, PieceView, Restoring, SlotCopier, StoreHead};
+
 /// `prev` of an episode's first step.
 const NONE: u32 = u32::MAX;
 /// Bit in `ends`: `o_{t+1}` is a true terminal.
@@ -329,14 +332,39 @@ impl EpisodeStore {
         history_length: usize,
         batch: &mut Batch,
     ) -> Result<(), SampleError> {
+        self.sample_among(rng, history_length, batch, self.len)
+    }
+
+    /// Like [`sample`](Self::sample), as the store was when it had taken `inserted`
+    /// transitions: the rows come from those first transitions only (their histories cannot
+    /// reach later ones). Exact until the ring wraps; after that every slot is drawn from.
+    pub fn sample_as_of<R: Rng + ?Sized>(
+        &self,
+        rng: &mut R,
+        history_length: usize,
+        batch: &mut Batch,
+        inserted: u64,
+    ) -> Result<(), SampleError> {
+        let wrapped = self.inserted_total > self.capacity as u64;
+        let len = if wrapped { self.len } else { self.len.min(inserted as usize) };
+        self.sample_among(rng, history_length, batch, len)
+    }
+
+    fn sample_among<R: Rng + ?Sized>(
+        &self,
+        rng: &mut R,
+        history_length: usize,
+        batch: &mut Batch,
+        len: usize,
+    ) -> Result<(), SampleError> {
         self.check_batch(history_length, batch)?;
-        if self.len == 0 {
+        if len == 0 {
             return Err(SampleError::EmptyStore);
         }
         let mut slots = [0usize; CHUNK];
         for first in (0..batch.batch_size).step_by(CHUNK) {
             let slots = &mut slots[..CHUNK.min(batch.batch_size - first)];
-            slots.fill_with(|| rng.random_range(0..self.len));
+            slots.fill_with(|| rng.random_range(0..len));
             for (row, &slot) in (first..).zip(slots.iter()) {
                 self.write_transition(slot, row, batch);
             }

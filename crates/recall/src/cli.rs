@@ -57,6 +57,14 @@ pub enum Command {
         #[command(flatten)]
         connection: Connection,
     },
+    /// Ask the run's replay servers to write a snapshot now (those started with --data).
+    Snapshot {
+        /// The run name (its key prefix `recall/<run>/`).
+        #[arg(long)]
+        run: String,
+        #[command(flatten)]
+        connection: Connection,
+    },
     /// Print a run's metrics live (`recall/<run>/metrics/**`) until its learner finishes the run.
     Watch {
         /// The run name (its key prefix `recall/<run>/`).
@@ -130,6 +138,14 @@ pub enum RoleCommand {
         args: RoleArgs,
         #[arg(long, default_value = "replay0")]
         id: String,
+        /// Keep snapshots and a journal here, and reload them on start, so a restarted
+        /// server has every transition it acknowledged (without it, a restart starts empty).
+        #[arg(long, value_name = "DIR")]
+        data: Option<PathBuf>,
+        /// With --data: move the snapshot and journal found there to DIR/previous/ and
+        /// start with an empty store (also over a snapshot that cannot be read).
+        #[arg(long, requires = "data")]
+        fresh: bool,
     },
     /// Learner: update the networks, publish parameters, record the run directory.
     Learner {
@@ -288,6 +304,15 @@ pub enum BenchCommand {
         #[arg(long, default_value_t = 4)]
         actors: usize,
     },
+    /// A replay snapshot of a full store of HalfCheetah transitions, written between inserts
+    /// and samples as the replay server writes one, then loaded back.
+    Snapshot {
+        #[arg(long, default_value_t = 1_000_000)]
+        transitions: usize,
+        /// Where the snapshot is written (a temporary directory in it, removed after).
+        #[arg(long, value_name = "DIR")]
+        dir: Option<PathBuf>,
+    },
     /// Actor ↔ env step exchange through a router: open, with logins, and with logins over
     /// mutual TLS.
     SecureStep {
@@ -430,6 +455,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Health { role, run, here, timeout, connection } => {
             commands::health::run(role, run.as_deref(), here, timeout, &connection)
         }
+        Command::Snapshot { run, connection } => commands::health::request_snapshot(&run, &connection),
         Command::Watch { run, json, connection } => commands::watch::run(&run, &connection, json),
         Command::Experiment(args) => commands::experiment::run(args),
         Command::Table(args) => commands::table::run(args),
@@ -440,6 +466,9 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Bench(BenchCommand::Learner { seconds, case: None, .. }) => commands::bench::learner(seconds),
         Command::Bench(BenchCommand::Step { steps }) => commands::bench_net::step(steps),
+        Command::Bench(BenchCommand::Snapshot { transitions, dir }) => {
+            commands::bench_snapshot::run(transitions, dir.as_deref())
+        }
         Command::Bench(BenchCommand::Replay { seconds, actors }) => commands::bench_net::replay(seconds, actors),
         Command::Bench(BenchCommand::SecureStep { steps, secrets }) => {
             commands::bench_net::secure_step(steps, &secrets)

@@ -31,8 +31,8 @@ use recall_node::all_in_one::{Embedded, train, wait_until_alive};
 use recall_node::wire::Rejections;
 use recall_node::{Connection, Mode, Role, RunContext, StopSignal};
 use recall_proto::{
-    EnvCommand, Metric, MetricBody, ParamSnapshot, SampleReply, SampleRequest, StepCommand, TransitionChunk, decode,
-    encode,
+    EnvCommand, InsertAck, Metric, MetricBody, ParamSnapshot, SampleReply, SampleRequest, StepCommand, TransitionChunk,
+    decode, encode,
 };
 use recall_train::RunDir;
 use zenoh::Wait;
@@ -248,7 +248,18 @@ pub fn pong(connection: &Connection) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Replay ingest while a learner samples, without and with a data directory (the journal
+/// written before each acknowledgement), side by side.
 pub fn replay(seconds: f64, actors: usize) -> anyhow::Result<()> {
+    println!("| replay server | stored while sampling | sample (batch 100, l = 5) | acknowledgement after sending |");
+    println!("| --- | --- | --- | --- |");
+    for data in [false, true] {
+        replay_case(seconds, actors, data)?;
+    }
+    Ok(())
+}
+
+fn replay_case(seconds: f64, actors: usize, with_data: bool) -> anyhow::Result<()> {
     let endpoint = free_endpoint()?;
     let run = "bench-replay";
     let overrides = [
@@ -256,12 +267,18 @@ pub fn replay(seconds: f64, actors: usize) -> anyhow::Result<()> {
         "train.schedule=\"async\"",
         "train.update_after=1000",
         "replay.samples_per_insert=1000",
+        "replay.snapshot_every_secs=0",
+        "replay.snapshot_every_inserts=0",
         "algo.history_length=5",
     ];
     let mut args: Vec<String> = ["replay", "--run", run, "--listen", &endpoint].map(String::from).into();
     args.extend(["--set".into(), "task=\"HalfCheetah\"".into()]);
     for o in overrides {
         args.extend(["--set".into(), o.into()]);
+    }
+    let data = tempfile::tempdir().context("a data directory")?;
+    if with_data {
+        args.extend(["--data".into(), data.path().display().to_string()]);
     }
     let _replay = spawn(&args)?;
     std::thread::sleep(Duration::from_millis(500));
@@ -271,6 +288,7 @@ pub fn replay(seconds: f64, actors: usize) -> anyhow::Result<()> {
     let context = RunContext::new(session, run, config, StopSignal::default())?;
     wait_until_alive(&context, &[Role::Replay]);
     let stop = Arc::new(AtomicBool::new(false));
+    let measuring = Arc::new(AtomicBool::new(false));
     let inserted = Arc::new(AtomicU64::new(0));
     let watcher = {
         let inserted = inserted.clone();
@@ -287,38 +305,12 @@ pub fn replay(seconds: f64, actors: usize) -> anyhow::Result<()> {
             .wait()
             .map_err(|e| anyhow::anyhow!("{e}"))?
     };
+    let acknowledged = Arc::new(std::sync::Mutex::new(Vec::new()));
     let latencies = std::thread::scope(|scope| -> anyhow::Result<Vec<Duration>> {
         for actor in 0..actors {
-            let (context, stop, spec) = (&context, &stop, &spec);
+            let (context, stop, spec, measuring, acknowledged) = (&context, &stop, &spec, &measuring, &acknowledged);
             scope.spawn(move || {
-                let (o, a, n) = (spec.obs_dim, spec.act_dim, 50);
-                let mut episode = 0;
-                while !stop.load(Ordering::Relaxed) {
-                    episode += 1;
-                    for _ in 0..20 {
-                        let chunk = TransitionChunk {
-                            actor: format!("synthetic{actor}"),
-                            episode,
-                            params_version: 0,
-                            obs_dim: o as u32,
-                            act_dim: a as u32,
-                            obs: vec![0.1; n * o],
-                            act: vec![0.2; n * a],
-                            reward: vec![1.0; n],
-                            next_obs: vec![0.1; n * o],
-                            terminated: vec![false; n],
-                            truncated: vec![false; n],
-                            episode_end: None,
-                            cut_short: false,
-                        };
-                        let _ = context.put_bulk(&context.keys.replay_insert(), &chunk);
-                    }
-                    let end = TransitionChunk {
-                        cut_short: true,
-                        ..TransitionChunk::empty(&format!("synthetic{actor}"), episode, 0, 0, 0)
-                    };
-                    let _ = context.put_bulk(&context.keys.replay_insert(), &end);
-                }
+                synthetic_actor(context, &format!("synthetic{actor}"), spec, stop, measuring, acknowledged)
             });
         }
         let mut drawn = 0;
@@ -339,6 +331,7 @@ pub fn replay(seconds: f64, actors: usize) -> anyhow::Result<()> {
             }
             drawn += u64::from(got_batch);
             if got_batch && started.elapsed() > measure_from {
+                measuring.store(true, Ordering::Relaxed);
                 latencies.push(clock.elapsed());
                 at_start.get_or_insert((Instant::now(), inserted.load(Ordering::SeqCst)));
             }
@@ -347,15 +340,80 @@ pub fn replay(seconds: f64, actors: usize) -> anyhow::Result<()> {
         let (from, stored_then) = at_start.context("no batch was sampled")?;
         std::thread::sleep(Duration::from_millis(1100));
         let rate = (inserted.load(Ordering::SeqCst) - stored_then) as f64 / from.elapsed().as_secs_f64();
-        println!(
-            "| replay ingest (HalfCheetah, chunks of 50, {actors} synthetic actors) | {rate:.0} transitions/s stored while sampling |"
-        );
+        let case = if with_data { "with a data directory (journal)" } else { "in memory only" };
+        print!("| {case}, {actors} synthetic actors | {rate:.0} transitions/s |");
         Ok(latencies)
     })?;
     let (m, p99) = quantiles(latencies.clone());
-    println!("| sample batch 100, l = 5 | median {m:.0} µs, p99 {p99:.0} µs over {} samples |", latencies.len());
+    let acks = std::mem::take(&mut *acknowledged.lock().expect("never poisoned"));
+    anyhow::ensure!(!acks.is_empty(), "no chunk was acknowledged");
+    let (ack_m, ack_p99) = quantiles(acks);
+    println!(" median {m:.0} µs, p99 {p99:.0} µs | median {ack_m:.0} µs, p99 {ack_p99:.0} µs |");
     drop(watcher);
     context.session.close().wait().map_err(|e| anyhow::anyhow!("{e}"))
+}
+
+/// Chunks a synthetic actor sends ahead of their acknowledgements.
+const WINDOW: usize = 64;
+
+/// Sends chunks of 50 HalfCheetah transitions (episodes of 20 chunks) as fast as the replay
+/// server acknowledges them, at most [`WINDOW`] ahead, and times each chunk's
+/// acknowledgement once `measuring`.
+fn synthetic_actor(
+    context: &RunContext,
+    id: &str,
+    spec: &recall_env::TaskSpec,
+    stop: &AtomicBool,
+    measuring: &AtomicBool,
+    acknowledged: &std::sync::Mutex<Vec<Duration>>,
+) {
+    let Ok(acks) = context.session.declare_subscriber(context.keys.replay_ack(id)).wait() else { return };
+    let (o, a, n) = (spec.obs_dim, spec.act_dim, 50);
+    let (mut episode, mut seq) = (0, 0);
+    let mut in_flight = std::collections::VecDeque::new();
+    while !stop.load(Ordering::Relaxed) {
+        episode += 1;
+        for i in 0..21 {
+            let chunk = TransitionChunk {
+                life: 0,
+                seq,
+                oldest_kept: in_flight.front().map_or(seq, |(s, _)| *s),
+                ..TransitionChunk::empty(id, episode, 0, o, a)
+            };
+            // The 21st chunk of an episode carries no transitions and cuts it short.
+            let chunk = if i < 20 {
+                TransitionChunk {
+                    obs: vec![0.1; n * o],
+                    act: vec![0.2; n * a],
+                    reward: vec![1.0; n],
+                    next_obs: vec![0.1; n * o],
+                    terminated: vec![false; n],
+                    truncated: vec![false; n],
+                    ..chunk
+                }
+            } else {
+                TransitionChunk { cut_short: true, ..chunk }
+            };
+            in_flight.push_back((seq, Instant::now()));
+            seq += 1;
+            let _ = context.put_bulk(&context.keys.replay_insert(), &chunk);
+            // At most WINDOW chunks unacknowledged: the actor waits for the replay server.
+            let mut next_ack = acks.try_recv().ok().flatten();
+            if next_ack.is_none() && in_flight.len() >= WINDOW {
+                next_ack = acks.recv_timeout(Duration::from_secs(1)).ok().flatten();
+            }
+            while let Some(sample) = next_ack.take() {
+                next_ack = acks.try_recv().ok().flatten();
+                let Ok(ack) = decode::<InsertAck>(&sample.payload().to_bytes()) else { continue };
+                while in_flight.front().is_some_and(|(s, _)| *s < ack.below) {
+                    let (_, sent) = in_flight.pop_front().expect("checked above");
+                    if measuring.load(Ordering::Relaxed) {
+                        acknowledged.lock().expect("never poisoned").push(sent.elapsed());
+                    }
+                }
+            }
+        }
+    }
 }
 
 pub fn broadcast(listeners: usize, rounds: usize) -> anyhow::Result<()> {

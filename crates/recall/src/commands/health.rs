@@ -3,13 +3,16 @@
 //! checks that the router takes a session, and `--here` only counts the env servers or
 //! actors of this host (a container's own). Exit status 0 or 1, as a container health
 //! check wants.
+//!
+//! `recall snapshot --run NAME`, the other operator's look at a running deployment, asks
+//! its replay servers for a snapshot (a `control` Snapshot message).
 
 use std::sync::mpsc::channel;
 use std::time::Duration;
 
 use anyhow::bail;
 use recall_node::{Connection, Mode, Role};
-use recall_proto::Keys;
+use recall_proto::{Control, Keys, encode};
 use zenoh::Wait;
 
 use crate::cli::HealthRole;
@@ -53,6 +56,18 @@ pub fn run(
         Some(key) if !found => bail!("no {} is up: nothing holds {key}", role.key_chunk()),
         _ => Ok(()),
     }
+}
+
+pub fn request_snapshot(run: &str, connection: &Connection) -> anyhow::Result<()> {
+    let keys = Keys::new(run)?;
+    let session = open_within(connection, Duration::from_secs(5))?;
+    session
+        .put(keys.control(), encode(&Control::Snapshot))
+        .wait()
+        .map_err(|e| anyhow::anyhow!("asking for a snapshot on {}: {e}", keys.control()))?;
+    let _ = session.close().wait();
+    println!("asked the replay servers of run {run} for a snapshot; each logs it when written");
+    Ok(())
 }
 
 /// Opens the session on another thread, so a router that never answers costs `timeout`.

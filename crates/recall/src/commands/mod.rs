@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod bench_net;
+pub mod bench_snapshot;
 pub mod env;
 pub mod eval;
 pub mod experiment;

@@ -154,7 +154,10 @@ pub fn run(command: RoleCommand) -> anyhow::Result<()> {
             let (id, index) = actor_identity(*index);
             actor::run(&context, &id, index)
         }
-        RoleCommand::Replay { id, .. } => replay::run(&context, id),
+        RoleCommand::Replay { id, data, fresh, .. } => {
+            let data = data.clone().map(|path| replay::DataDir { path, fresh: *fresh });
+            replay::run(&context, id, data.as_ref())
+        }
         RoleCommand::Evaluator { id, .. } => evaluator::run(&context, id),
         RoleCommand::Learner { id, runs_dir, fresh, .. } => learn(&context, id, &runs_dir.join(&run), *fresh),
     };
@@ -177,13 +180,16 @@ fn learn(context: &RunContext, id: &str, path: &Path, fresh: bool) -> anyhow::Re
     let first = if resume { FirstEpoch::NextToEnd } else { FirstEpoch::One };
     let checkpoint = Some(run_dir.checkpoint_path());
     let done = LearnerDone::default();
+    // Listening before the learner starts: a resumed learner first sends again the update
+    // reports of the epoch it was stopped in.
+    let listening = recorder::listen(context)?;
     std::thread::scope(|scope| {
         let learning = scope.spawn(|| {
             let result = learner::run(context, id, checkpoint, resume);
             done.set();
             result
         });
-        let records = recorder::record(context, Some(&mut run_dir), first, &mut QuietLog, &done);
+        let records = recorder::record(context, listening, Some(&mut run_dir), first, &mut QuietLog, &done);
         // Stopped from outside (a signal, an operator): the run goes on without this
         // process, and a restarted learner resumes it.
         let stopped_from_outside = context.stop.is_stopped();

@@ -1,0 +1,154 @@
+//! An actor's transitions on their way to the replay server: each chunk is numbered
+//! (`life`, `seq`), sent, and kept until the replay server acknowledges it; chunks whose
+//! acknowledgement does not come are sent again. The replay server stores each number once,
+//! so a replay server that restarts (and reloads its snapshot and journal) misses nothing.
+//!
+//! What is kept is bounded by `node.unacked_limit` transitions: past it the oldest chunks
+//! are dropped, counted and logged; every chunk says which is the oldest still kept, so the
+//! replay server knows what will never come and counts it as gaps.
+
+use std::collections::VecDeque;
+use std::sync::Arc;
+use std::sync::mpsc::{Receiver, channel};
+use std::time::{Duration, Instant};
+
+use recall_proto::{InsertAck, TransitionChunk, encode};
+use tracing::{info, warn};
+use zenoh::Wait;
+use zenoh::pubsub::Subscriber;
+
+use crate::wire::{Rejections, RunContext, zenoh_error};
+
+/// With chunks waiting, an acknowledgement silence this long sends them all again.
+const RESEND_AFTER: Duration = Duration::from_secs(2);
+
+struct Pending {
+    seq: u64,
+    transitions: usize,
+    bytes: Vec<u8>,
+}
+
+pub struct Outbox {
+    life: u64,
+    next_seq: u64,
+    pending: VecDeque<Pending>,
+    /// Transitions in `pending`.
+    held: usize,
+    limit: usize,
+    acks: Receiver<Vec<u8>>,
+    _subscriber: Subscriber<()>,
+    rejections: Arc<Rejections>,
+    /// When the last acknowledgement (or resend) was.
+    last_progress: Instant,
+    /// Transitions sent, each once.
+    pub sent: u64,
+    /// Chunks sent again.
+    pub resent: u64,
+    /// Transitions dropped unacknowledged.
+    pub dropped: u64,
+    /// The replay server said the step budget is stored.
+    pub budget_stored: bool,
+}
+
+impl Outbox {
+    pub fn new(context: &RunContext, actor: &str, rejections: Arc<Rejections>) -> anyhow::Result<Self> {
+        let (sender, acks) = channel();
+        let subscriber = context
+            .session
+            .declare_subscriber(context.keys.replay_ack(actor))
+            .callback(move |sample| {
+                let _ = sender.send(sample.payload().to_bytes().into_owned());
+            })
+            .wait()
+            .map_err(zenoh_error)?;
+        Ok(Self {
+            life: rand::random(),
+            next_seq: 0,
+            pending: VecDeque::new(),
+            held: 0,
+            limit: context.config.node.unacked_limit,
+            acks,
+            _subscriber: subscriber,
+            rejections,
+            last_progress: Instant::now(),
+            sent: 0,
+            resent: 0,
+            dropped: 0,
+            budget_stored: false,
+        })
+    }
+
+    /// Numbers `chunk`, sends it and keeps it until it is acknowledged.
+    pub fn send(&mut self, context: &RunContext, mut chunk: TransitionChunk) -> anyhow::Result<()> {
+        // Room first, so the chunk tells the replay server what was given up.
+        while self.held + chunk.len() > self.limit {
+            let Some(oldest) = self.pending.pop_front() else { break };
+            self.held -= oldest.transitions;
+            self.dropped += oldest.transitions as u64;
+            if self.dropped == oldest.transitions as u64 || self.dropped.is_multiple_of(10_000) {
+                warn!(
+                    dropped = self.dropped,
+                    limit = self.limit,
+                    "no acknowledgement from a replay server: dropping the oldest unacknowledged transitions"
+                );
+            }
+        }
+        (chunk.life, chunk.seq) = (self.life, self.next_seq);
+        chunk.oldest_kept = self.pending.front().map_or(chunk.seq, |p| p.seq);
+        self.next_seq += 1;
+        let bytes = encode(&chunk);
+        context.put_bulk_bytes(&context.keys.replay_insert(), bytes.clone())?;
+        if self.pending.is_empty() {
+            self.last_progress = Instant::now();
+        }
+        self.sent += chunk.len() as u64;
+        self.held += chunk.len();
+        self.pending.push_back(Pending { seq: chunk.seq, transitions: chunk.len(), bytes });
+        self.poll(context)
+    }
+
+    /// Takes the acknowledgements that came, and sends everything again after a silence.
+    pub fn poll(&mut self, context: &RunContext) -> anyhow::Result<()> {
+        for bytes in self.acks.try_iter() {
+            let Some(ack) = self.rejections.decode::<InsertAck>(&bytes, "replay/ack") else { continue };
+            if ack.life != self.life {
+                continue;
+            }
+            self.budget_stored |= ack.budget_stored;
+            while self.pending.front().is_some_and(|p| p.seq < ack.below) {
+                let done = self.pending.pop_front().expect("checked above");
+                self.held -= done.transitions;
+                self.last_progress = Instant::now();
+            }
+        }
+        if !self.pending.is_empty() && self.last_progress.elapsed() >= RESEND_AFTER {
+            info!(chunks = self.pending.len(), transitions = self.held, "no acknowledgement lately: sending again");
+            for pending in &self.pending {
+                context.put_bulk_bytes(&context.keys.replay_insert(), pending.bytes.clone())?;
+            }
+            self.resent += self.pending.len() as u64;
+            self.last_progress = Instant::now();
+        }
+        Ok(())
+    }
+
+    /// Transitions sent and not yet acknowledged.
+    pub fn unacked(&self) -> u64 {
+        self.held as u64
+    }
+
+    /// Before the actor exits: waits up to `timeout` for what is unacknowledged.
+    pub fn settle(&mut self, context: &RunContext, timeout: Duration) {
+        let deadline = Instant::now() + timeout;
+        while !self.pending.is_empty() && Instant::now() < deadline {
+            if let Err(error) = self.poll(context) {
+                warn!(%error, "could not send unacknowledged transitions");
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        if !self.pending.is_empty() {
+            warn!(transitions = self.held, "exiting with transitions the replay server has not acknowledged");
+        }
+    }
+}
