@@ -570,6 +570,93 @@ fn a_killed_replay_server_reloads_its_snapshot_and_loses_nothing() {
     session.close().wait().unwrap();
 }
 
+/// An async run of 3 actors at `samples_per_insert`, returning every metric and progress.txt.
+fn held_run(dir: &Path, run: &str, samples_per_insert: &str) -> (Vec<Value>, String) {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let sets = [
+        "task=\"Pendulum\"",
+        "algo.name=\"td3\"",
+        "network.mlp=[32, 32]",
+        "train.schedule=\"async\"",
+        "train.total_steps=6000",
+        "train.start_steps=500",
+        "train.update_after=500",
+        "train.steps_per_epoch=1000",
+        "train.test_episodes=1",
+        &format!("replay.samples_per_insert={samples_per_insert}"),
+        "replay.rate_tolerance=100",
+    ];
+    let role = |name: &str, extra: &[&str]| role_args(name, run, &endpoint, &sets, extra);
+    let runs_arg = dir.join("runs").display().to_string();
+    let _router =
+        Process::recall(dir, &format!("{run}-router"), &["router".into(), "--listen".into(), endpoint.clone()]);
+    std::thread::sleep(Duration::from_millis(500));
+    let session = client(&endpoint, None).unwrap();
+    let (_subscriber, all) = collect_metrics(&session, run);
+    let mut roles = vec![
+        Process::recall(dir, &format!("{run}-env"), &role("env serve", &["--instances", "3"])),
+        Process::recall(dir, &format!("{run}-replay"), &role("replay", &[])),
+        Process::recall(dir, &format!("{run}-evaluator"), &role("evaluator", &[])),
+    ];
+    roles.extend((0..3).map(|i| Process::recall(dir, &format!("{run}-actor{i}"), &role("actor", &[]))));
+    let mut learner = Process::recall(dir, &format!("{run}-learner"), &role("learner", &["--runs-dir", &runs_arg]));
+    learner.finishes(Duration::from_secs(240));
+    for process in &mut roles {
+        process.finishes(Duration::from_secs(30));
+    }
+    session.close().wait().unwrap();
+    let progress = std::fs::read_to_string(dir.join("runs").join(run).join("progress.txt")).unwrap();
+    let all = all.lock().unwrap().clone();
+    (all, progress)
+}
+
+/// Three actors that could each outrun the learner are held to the configured ratio: at the
+/// end of every epoch the learner has drawn what the epoch's steps owe, within the rate
+/// tolerance (and one chunk), each epoch is tested with parameters within the tolerance of
+/// that, and nothing acts once the budget is stored.
+#[test]
+fn three_fast_actors_are_held_to_the_ratio() {
+    let dir = tempfile::tempdir().unwrap();
+    for (run, ratio) in [("held-1", 1.0), ("held-quarter", 0.25)] {
+        let (all, progress) = held_run(dir.path(), run, &ratio.to_string());
+        let (tolerance, chunk, update_after) = (100.0, 50.0, 500.0);
+        let epochs: Vec<&Value> = all.iter().filter(|m| m["kind"] == "epoch").collect();
+        assert_eq!(epochs.len(), 6, "{run}: one end per epoch");
+        for epoch in &epochs {
+            let steps = epoch["env_steps"].as_f64().unwrap();
+            let drawn = epoch["samples_per_insert"].as_f64().unwrap() * (steps - update_after);
+            let owed = ratio * (steps - update_after);
+            assert!(
+                (drawn - owed).abs() <= tolerance + ratio * chunk + 1.0,
+                "{run}: at {steps} steps the learner had drawn {drawn:.0}, the ratio owes {owed:.0}"
+            );
+        }
+        let header: Vec<&str> = progress.lines().next().unwrap().split('\t').collect();
+        let column = |name: &str| header.iter().position(|c| *c == name).unwrap();
+        for row in progress.lines().skip(1) {
+            let cells: Vec<f64> = row.split('\t').map(|c| c.parse().unwrap_or(f64::NAN)).collect();
+            let (steps, updates) = (cells[column("TotalEnvInteracts")], cells[column("Updates")]);
+            let owed = (ratio * (steps - update_after)).floor();
+            assert!(
+                updates >= owed - tolerance,
+                "{run}: epoch at {steps} steps tested with {updates} updates, owed {owed}"
+            );
+        }
+        let replay = all.iter().rev().find(|m| m["kind"] == "replay").unwrap();
+        assert!(
+            replay["over_budget"].as_f64().unwrap() <= 3.0 * chunk,
+            "{run}: the actors stop within a chunk of the budget: {replay}"
+        );
+        if ratio == 1.0 {
+            // Three actors outrun a learner that must do an update per step.
+            assert!(
+                all.iter().any(|m| m["kind"] == "replay" && m["held"].as_u64() > Some(0)),
+                "{run}: no actor was held"
+            );
+        }
+    }
+}
+
 /// The rows of a `progress.txt` without its last column (`Time`).
 fn rows_without_time(progress: &Path) -> Vec<String> {
     let text = std::fs::read_to_string(progress).unwrap_or_default();

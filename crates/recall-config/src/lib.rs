@@ -121,7 +121,8 @@ pub enum Schedule {
     /// Act `update_every` steps, then do as many updates: the paper's sequential algorithm.
     /// Actors wait for the learner's parameters after every block of steps.
     Sync,
-    /// Actors never wait; the replay server's rate limiter holds the learner to
+    /// Actors and learner go at their own pace; the replay server's rate limiter holds
+    /// whichever runs more than `replay.rate_tolerance` batches ahead of
     /// `replay.samples_per_insert` samples per inserted transition.
     Async,
 }
@@ -157,7 +158,8 @@ pub struct ReplayConfig {
     /// Async schedule: batches the learner may sample per inserted transition; 1 is the
     /// paper's one update per environment step.
     pub samples_per_insert: f64,
-    /// Async schedule: how many updates the learner may run ahead of that ratio.
+    /// Async schedule: how many batches the learner may run ahead of that ratio, and behind
+    /// it before the actors are held.
     pub rate_tolerance: usize,
     /// A replay server with a data directory snapshots its store this often (0: only when
     /// it stops or is asked).

@@ -4,9 +4,11 @@
 //! each kept until the replay server acknowledges it ([`Outbox`]).
 //!
 //! Once the replay server says the step budget is stored, it stops acting and waits for
-//! the end of the run.
+//! the end of the run; while it says to hold (the learner is more than the rate tolerance
+//! behind), it waits after each chunk until it may go on.
 //!
-//! It never waits for the learner under the async schedule: it acts uniformly at random
+//! Under the async schedule it waits for the learner only when the replay server holds it:
+//! it acts uniformly at random
 //! until it holds parameters with the updates the run's first `start_steps` steps owe
 //! (however many actors share those steps), then explores with them. Under the sync
 //! schedule it acts uniformly for its first `start_steps` steps and waits for the
@@ -318,11 +320,17 @@ impl<'a> Worker<'a> {
         chunk.truncated.push(record.truncated);
     }
 
+    /// Sends the chunk in hand; waits while the replay server holds chunks back.
     fn flush(&mut self) -> anyhow::Result<()> {
         match self.chunk.take() {
-            Some(chunk) => self.outbox.send(self.context, chunk),
-            None => self.outbox.poll(self.context),
+            Some(chunk) => self.outbox.send(self.context, chunk)?,
+            None => self.outbox.poll(self.context)?,
         }
+        while self.outbox.held_back && !self.outbox.budget_stored && !self.context.stop.is_stopped() {
+            self.outbox.wait_for_ack(self.context, Duration::from_millis(50))?;
+            self.report();
+        }
+        Ok(())
     }
 
     /// Sends what the episode has and marks its last stored transition truncated.

@@ -3,6 +3,10 @@
 //! acknowledgement does not come are sent again. The replay server stores each number once,
 //! so a replay server that restarts (and reloads its snapshot and journal) misses nothing.
 //!
+//! The replay server may ask the actor to wait (`InsertAck::hold`): the learner is more
+//! than the tolerance behind the transitions stored, and it holds the newest back until the
+//! learner catches up. Actors are held this way, never by dropping data.
+//!
 //! What is kept is bounded by `node.unacked_limit` transitions: past it the oldest chunks
 //! are dropped, counted and logged; every chunk says which is the oldest still kept, so the
 //! replay server knows what will never come and counts it as gaps.
@@ -48,6 +52,9 @@ pub struct Outbox {
     pub dropped: u64,
     /// The replay server said the step budget is stored.
     pub budget_stored: bool,
+    /// The replay server's last word was to wait: it holds chunks back until the learner
+    /// catches up (the async rate limit).
+    pub held_back: bool,
 }
 
 impl Outbox {
@@ -75,6 +82,7 @@ impl Outbox {
             resent: 0,
             dropped: 0,
             budget_stored: false,
+            held_back: false,
         })
     }
 
@@ -109,20 +117,45 @@ impl Outbox {
 
     /// Takes the acknowledgements that came, and sends everything again after a silence.
     pub fn poll(&mut self, context: &RunContext) -> anyhow::Result<()> {
-        for bytes in self.acks.try_iter() {
-            let Some(ack) = self.rejections.decode::<InsertAck>(&bytes, "replay/ack") else { continue };
-            if ack.life != self.life {
-                continue;
-            }
-            self.budget_stored |= ack.budget_stored;
-            while self.pending.front().is_some_and(|p| p.seq < ack.below) {
-                let done = self.pending.pop_front().expect("checked above");
-                self.held -= done.transitions;
-                self.last_progress = Instant::now();
-            }
+        while let Ok(bytes) = self.acks.try_recv() {
+            self.take(&bytes);
         }
+        self.resend_after_silence(context)
+    }
+
+    /// Waits up to `timeout` for an acknowledgement, then does what [`poll`](Self::poll) does.
+    pub fn wait_for_ack(&mut self, context: &RunContext, timeout: Duration) -> anyhow::Result<()> {
+        if let Ok(bytes) = self.acks.recv_timeout(timeout) {
+            self.take(&bytes);
+        }
+        self.poll(context)
+    }
+
+    fn take(&mut self, bytes: &[u8]) {
+        let Some(ack) = self.rejections.decode::<InsertAck>(bytes, "replay/ack") else { return };
+        if ack.life != self.life {
+            return;
+        }
+        self.budget_stored |= ack.budget_stored;
+        self.held_back = ack.hold;
+        // Holding, the replay server has what it has not acknowledged: nothing to send
+        // again. Otherwise only progress counts: an acknowledgement stuck below a chunk
+        // that never arrived (sent while no replay server was up) is a silence too.
+        if ack.hold {
+            self.last_progress = Instant::now();
+        }
+        while self.pending.front().is_some_and(|p| p.seq < ack.below) {
+            let done = self.pending.pop_front().expect("checked above");
+            self.held -= done.transitions;
+            self.last_progress = Instant::now();
+        }
+    }
+
+    fn resend_after_silence(&mut self, context: &RunContext) -> anyhow::Result<()> {
         if !self.pending.is_empty() && self.last_progress.elapsed() >= RESEND_AFTER {
-            info!(chunks = self.pending.len(), transitions = self.held, "no acknowledgement lately: sending again");
+            if !self.held_back {
+                info!(chunks = self.pending.len(), transitions = self.held, "no acknowledgement lately: sending again");
+            }
             for pending in &self.pending {
                 context.put_bulk_bytes(&context.keys.replay_insert(), pending.bytes.clone())?;
             }
@@ -150,5 +183,45 @@ impl Outbox {
         if !self.pending.is_empty() {
             warn!(transitions = self.held, "exiting with transitions the replay server has not acknowledged");
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use recall_config::RunConfig;
+
+    use super::*;
+    use crate::connection::{Connection, Mode};
+    use crate::wire::StopSignal;
+
+    /// Acknowledgements every 50 ms for `duration`, all saying `below` and `hold`.
+    fn acknowledged(outbox: &mut Outbox, context: &RunContext, below: u64, hold: bool, duration: Duration) {
+        let ack = encode(&InsertAck { life: outbox.life, below, budget_stored: false, hold });
+        let started = Instant::now();
+        while started.elapsed() < duration {
+            outbox.take(&ack);
+            outbox.poll(context).unwrap();
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    #[test]
+    fn chunks_are_sent_again_unless_the_replay_server_holds_them() {
+        let config = RunConfig::from_toml("test", "", &["task=\"Pendulum\"".into()]).unwrap();
+        let session = Connection::embedded(Vec::new()).open(Mode::Peer).unwrap();
+        let context = RunContext::new(session, "outbox", config, StopSignal::default()).unwrap();
+        let mut outbox = Outbox::new(&context, "actor1", Arc::new(Rejections::default())).unwrap();
+        for episode in 0..3 {
+            outbox.send(&context, TransitionChunk::empty("actor1", episode, 0, 3, 1)).unwrap();
+        }
+        let a_while = RESEND_AFTER + Duration::from_millis(400);
+        acknowledged(&mut outbox, &context, 0, true, a_while);
+        assert_eq!(outbox.resent, 0, "held chunks are not sent again");
+        // Chunk 0 never arrived (sent while no replay server was up): the acknowledgements
+        // stay below it however many come, and everything is sent again.
+        acknowledged(&mut outbox, &context, 0, false, a_while);
+        assert_eq!(outbox.resent, 3);
+        acknowledged(&mut outbox, &context, 3, false, Duration::from_millis(100));
+        assert_eq!((outbox.pending.len(), outbox.resent), (0, 3));
     }
 }

@@ -282,6 +282,7 @@ mod tests {
                 env_steps,
                 params_version: 1,
                 min_updates,
+                samples_per_insert: 1.0,
                 train_returns,
                 train_lengths,
                 last: true,

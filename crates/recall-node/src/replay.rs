@@ -23,7 +23,7 @@
 mod journal;
 pub mod snapshot;
 
-use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::channel;
 use std::thread::JoinHandle;
@@ -141,6 +141,7 @@ pub fn run(context: &RunContext, id: &str, data: Option<&DataDir>) -> anyhow::Re
         for query in waiting.try_iter() {
             server.answer(&query);
         }
+        server.release_held(Instant::now())?;
         server.acknowledge()?;
         let now = Instant::now();
         server.cut_quiet_gone_actors(now)?;
@@ -274,6 +275,14 @@ pub struct ReplayServer {
     gone: HashMap<String, GoneActor>,
     /// Actors owed an acknowledgement: their life, and the number below which all is stored.
     unacknowledged: BTreeMap<String, (u64, u64)>,
+    /// Async: chunks that came while the learner was more than the tolerance behind, not
+    /// yet stored nor acknowledged (their actors wait), and their (actor, life, seq).
+    held: VecDeque<(TransitionChunk, Vec<u8>)>,
+    held_ids: HashSet<(String, u64, u64)>,
+    /// The most batches the learner has said it received.
+    learner_drawn: u64,
+    /// Actors told to wait, to be told when they may go on.
+    told_to_hold: BTreeSet<String>,
     persistence: Option<Persistence>,
     /// The journal is being replayed: what it records was published before.
     replaying: bool,
@@ -346,6 +355,10 @@ impl ReplayServer {
             batch: None,
             gone: HashMap::new(),
             unacknowledged: BTreeMap::new(),
+            held: VecDeque::new(),
+            held_ids: HashSet::new(),
+            learner_drawn: 0,
+            told_to_hold: BTreeSet::new(),
             persistence: None,
             replaying: false,
             snapshot_requested: false,
@@ -444,13 +457,46 @@ impl ReplayServer {
         }
     }
 
-    /// A chunk as it arrived: stored unless it was stored before, journaled first.
+    /// A chunk as it arrived: held while the learner is too far behind, else stored.
     fn receive(&mut self, bytes: Vec<u8>, now: Instant) -> anyhow::Result<()> {
         let Some(chunk) = self.rejections.decode::<TransitionChunk>(&bytes, "replay/insert") else { return Ok(()) };
         if let Err(error) = check_chunk(&chunk.actor) {
             self.rejections.reject("replay/insert", &format!("actor id: {error}"));
             return Ok(());
         }
+        let inserted = self.store.inserted_total();
+        let hold = !self.replaying
+            && inserted < self.limiter.total_steps()
+            && (!self.held.is_empty() || !self.limiter.may_insert(inserted, self.learner_drawn));
+        if hold {
+            let below = self.state.deliveries.get(&chunk.actor).filter(|d| d.life == chunk.life).map(|d| d.next);
+            self.unacknowledged.insert(chunk.actor.clone(), (chunk.life, below.unwrap_or(chunk.oldest_kept)));
+            if self.held_ids.insert((chunk.actor.clone(), chunk.life, chunk.seq)) {
+                self.held.push_back((chunk, bytes));
+            } else {
+                self.state.duplicates += 1;
+            }
+            return Ok(());
+        }
+        self.accept(chunk, bytes, now)
+    }
+
+    /// Stores the chunks held back, oldest first, as far as the learner's progress allows.
+    fn release_held(&mut self, now: Instant) -> anyhow::Result<()> {
+        while !self.held.is_empty() {
+            let inserted = self.store.inserted_total();
+            if inserted < self.limiter.total_steps() && !self.limiter.may_insert(inserted, self.learner_drawn) {
+                break;
+            }
+            let (chunk, bytes) = self.held.pop_front().expect("checked above");
+            self.held_ids.remove(&(chunk.actor.clone(), chunk.life, chunk.seq));
+            self.accept(chunk, bytes, now)?;
+        }
+        Ok(())
+    }
+
+    /// A chunk to store: stored unless it was stored before, journaled first.
+    fn accept(&mut self, chunk: TransitionChunk, bytes: Vec<u8>, now: Instant) -> anyhow::Result<()> {
         let known = self.state.deliveries.get(&chunk.actor).map(|d| d.life);
         if known.is_some_and(|life| life != chunk.life) {
             self.cut_other_lives(&chunk.actor, chunk.life)?;
@@ -542,12 +588,14 @@ impl ReplayServer {
         }
         let epoch = std::mem::take(&mut self.state.epoch);
         // The last epoch is tested once the learner has done every update the budget owes
-        // (under async it is still catching up when the last transition arrives); under
-        // sync every epoch is tested with exactly the sequential trainer's updates.
+        // (under async it is still catching up when the last transition arrives), the
+        // others under async once it is within the tolerance of what they owe (the rate
+        // limiter holds it there); under sync every epoch is tested with exactly the
+        // sequential trainer's updates.
         let min_updates = match self.schedule {
             Schedule::Sync => self.limiter.due(inserted),
             Schedule::Async if last => self.limiter.due(inserted),
-            Schedule::Async => 0,
+            Schedule::Async => self.limiter.due(inserted).saturating_sub(self.limiter.tolerance()),
         };
         if !self.replaying {
             self.metrics.publish(MetricBody::Epoch {
@@ -555,6 +603,7 @@ impl ReplayServer {
                 env_steps: inserted,
                 params_version: chunk.params_version,
                 min_updates,
+                samples_per_insert: self.limiter.measured_ratio(inserted, self.learner_drawn),
                 train_returns: epoch.returns,
                 train_lengths: epoch.lengths,
                 last,
@@ -563,22 +612,38 @@ impl ReplayServer {
         self.state.epoch = Epoch { index: epoch.index + 1, closed: last, ..Epoch::default() };
         if last {
             info!(inserted, "the step budget is stored");
+            // Every actor hears it now, not with the answer to its next chunk.
+            for (actor, delivery) in &self.state.deliveries {
+                self.unacknowledged.entry(actor.clone()).or_insert((delivery.life, delivery.next));
+            }
         }
     }
 
     /// Tells every actor with newly stored chunks how far it may forget, once the journal
     /// holds them.
     fn acknowledge(&mut self) -> anyhow::Result<()> {
-        if self.unacknowledged.is_empty() {
+        if self.unacknowledged.is_empty() && (self.told_to_hold.is_empty() || !self.held.is_empty()) {
             return Ok(());
         }
         if let Some(persistence) = &mut self.persistence {
             persistence.journal.flush()?;
         }
+        let hold = !self.held.is_empty();
+        if !hold {
+            // Those told to wait may go on.
+            for actor in std::mem::take(&mut self.told_to_hold) {
+                if let Some(delivery) = self.state.deliveries.get(&actor) {
+                    self.unacknowledged.entry(actor).or_insert((delivery.life, delivery.next));
+                }
+            }
+        }
         for (actor, (life, below)) in std::mem::take(&mut self.unacknowledged) {
-            let ack = InsertAck { life, below, budget_stored: self.state.epoch.closed };
+            let ack = InsertAck { life, below, budget_stored: self.state.epoch.closed, hold };
             if let Err(error) = self.context.put(&self.context.keys.replay_ack(&actor), &ack) {
                 warn!(actor, %error, "could not acknowledge chunks");
+            }
+            if hold {
+                self.told_to_hold.insert(actor);
             }
         }
         Ok(())
@@ -669,6 +734,7 @@ impl ReplayServer {
     /// A batch if the rate limiter allows one after the `drawn` batches the learner has,
     /// else why not.
     pub fn sample(&mut self, request: &SampleRequest) -> SampleReply {
+        self.learner_drawn = self.learner_drawn.max(request.drawn);
         let inserted = self.store.inserted_total();
         if self.limiter.finished(inserted, request.drawn) {
             return SampleReply::Finished { inserted };
@@ -726,6 +792,8 @@ impl ReplayServer {
             gaps: state.gaps,
             over_budget: state.over_budget,
             snapshots: self.persistence.as_ref().map_or(0, |p| p.written),
+            samples_per_insert: self.limiter.measured_ratio(inserted, self.learner_drawn),
+            held: self.held.len() as u64,
         });
         self.reported = (inserted, sampled);
     }
@@ -1092,6 +1160,28 @@ mod tests {
     }
 
     #[test]
+    fn chunks_wait_for_a_learner_more_than_the_tolerance_behind() {
+        // 0.1 batches per transition beyond 100, with a tolerance of 5.
+        let mut server = server("async");
+        let now = Instant::now();
+        let numbered = |seq: u64| encode(&TransitionChunk { life: 1, seq, ..steps("actor1", 0, 100) });
+        for seq in 0..4 {
+            server.receive(numbered(seq), now).unwrap();
+        }
+        assert_eq!(server.store.inserted_total(), 200, "at 200 stored the learner owes 10, more than 0 + 5");
+        assert_eq!((server.held.len(), server.unacknowledged["actor1"]), (2, (1, 2)), "held, and not acknowledged");
+        server.receive(numbered(2), now).unwrap();
+        assert_eq!((server.held.len(), server.state.duplicates), (2, 1), "a held chunk sent again is held once");
+        server.sample(&SampleRequest { batch_size: 10, history_length: 0, drawn: 5 });
+        server.release_held(now).unwrap();
+        assert_eq!((server.store.inserted_total(), server.held.len()), (300, 1), "owed 10, drawn 5: one more chunk");
+        server.sample(&SampleRequest { batch_size: 10, history_length: 0, drawn: 15 });
+        server.release_held(now).unwrap();
+        assert_eq!((server.store.inserted_total(), server.held.len()), (400, 0));
+        assert_eq!(server.unacknowledged["actor1"], (1, 4));
+    }
+
+    #[test]
     fn a_batch_owed_again_is_the_batch_first_drawn() {
         let mut server = server("sync");
         let request = |drawn| SampleRequest { batch_size: 10, history_length: 2, drawn };
@@ -1112,6 +1202,13 @@ mod tests {
         let again: Vec<Vec<f32>> = (12..30).map(|drawn| rewards(server.sample(&request(drawn)))).collect();
         assert_eq!(again, first[12..]);
         assert!(first[0] != first[1], "batches differ from each other");
+    }
+
+    /// With no learner drawing, a tolerance that never holds chunks back.
+    const NO_LEARNER: &str = "replay.rate_tolerance=1000000";
+
+    fn unheld() -> ReplayServer {
+        server_with("async", "replay-test", &[NO_LEARNER])
     }
 
     /// Chunk `seq` of actor1's life 5: 20 transitions, every fourth chunk ending an episode.
@@ -1142,7 +1239,7 @@ mod tests {
     #[test]
     fn a_restarted_server_has_its_snapshot_and_journal_and_goes_on_alike() {
         let dir = tempfile::tempdir().unwrap();
-        let mut first = server("async");
+        let mut first = unheld();
         with_data(&mut first, dir.path(), false).unwrap();
         for seq in 0..20 {
             first.receive(numbered(seq), Instant::now()).unwrap();
@@ -1154,7 +1251,7 @@ mod tests {
         first.acknowledge().unwrap();
         // Killed while writing its next snapshot: a torn temporary file is left behind.
         std::fs::write(dir.path().join("snapshot.bin.tmp"), b"RCREPLAY torn").unwrap();
-        let mut second = server("async");
+        let mut second = unheld();
         with_data(&mut second, dir.path(), false).unwrap();
         assert_eq!(second.store.inserted_total(), 600, "the snapshot's 400 and the journal's 200");
         assert_eq!(second.state, first.state);
@@ -1170,7 +1267,8 @@ mod tests {
     #[test]
     fn a_snapshot_taken_under_inserts_is_the_store_when_it_began() {
         let dir = tempfile::tempdir().unwrap();
-        let mut server = server_with("async", "replay-test", &["replay.capacity=700", "train.total_steps=5000"]);
+        let mut server =
+            server_with("async", "replay-test", &["replay.capacity=700", "train.total_steps=5000", NO_LEARNER]);
         with_data(&mut server, dir.path(), false).unwrap();
         server.persistence.as_mut().unwrap().piece_slots = 30;
         for seq in 0..45 {
@@ -1206,7 +1304,7 @@ mod tests {
     #[test]
     fn an_unreadable_snapshot_is_refused_by_name_and_fresh_starts_over() {
         let dir = tempfile::tempdir().unwrap();
-        let mut original = server("async");
+        let mut original = unheld();
         with_data(&mut original, dir.path(), false).unwrap();
         for seq in 0..8 {
             original.receive(numbered(seq), Instant::now()).unwrap();
@@ -1223,16 +1321,16 @@ mod tests {
         ];
         for (case, bytes, expected) in cases {
             std::fs::write(&path, bytes).unwrap();
-            let error = with_data(&mut server("async"), dir.path(), false).unwrap_err();
+            let error = with_data(&mut unheld(), dir.path(), false).unwrap_err();
             let message = format!("{error:#}");
             assert!(message.contains(expected) && message.contains("snapshot.bin"), "{case}: {message}");
             assert!(message.contains("--fresh"), "{case}: says how to start over: {message}");
         }
         std::fs::write(&path, &good).unwrap();
-        let error = with_data(&mut server_of_run("async", "another-run"), dir.path(), false).unwrap_err();
+        let error = with_data(&mut server_with("async", "another-run", &[NO_LEARNER]), dir.path(), false).unwrap_err();
         assert!(format!("{error:#}").contains("a snapshot of run `replay-test`"), "{error:#}");
 
-        let mut fresh = server_of_run("async", "another-run");
+        let mut fresh = server_with("async", "another-run", &[NO_LEARNER]);
         with_data(&mut fresh, dir.path(), true).unwrap();
         assert_eq!(fresh.store.inserted_total(), 0);
         assert_eq!(std::fs::read(dir.path().join("previous").join(snapshot::FILE_NAME)).unwrap(), good, "kept aside");
@@ -1242,8 +1340,8 @@ mod tests {
     /// handles, is stored whole and acknowledged to the last.
     #[test]
     fn a_burst_of_chunks_is_stored_and_acknowledged_whole() {
-        let config =
-            RunConfig::from_toml("test", "", &["task=\"Pendulum\"".into(), "train.total_steps=100000".into()]).unwrap();
+        let overrides = ["task=\"Pendulum\"", "train.total_steps=100000", NO_LEARNER].map(String::from);
+        let config = RunConfig::from_toml("test", "", &overrides).unwrap();
         let session = Connection::embedded(Vec::new()).open(Mode::Peer).unwrap();
         let context = RunContext::new(session, "burst", config, StopSignal::default()).unwrap();
         let acks = context.session.declare_subscriber(context.keys.replay_ack("actor1")).wait().unwrap();

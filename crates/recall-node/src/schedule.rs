@@ -7,8 +7,13 @@
 //!   `s' <= s` with `s' >= update_after` and `s' % update_every == 0`. The one actor
 //!   waits for the parameters of each block, so the store holds the same transitions at
 //!   every draw as the trainer's does.
-//! - Async: `samples_per_insert` batches per transition beyond `update_after`, plus a
-//!   tolerance the learner may run ahead. Actors never wait.
+//! - Async: `samples_per_insert` batches per transition beyond `update_after`, within a
+//!   tolerance either way: the learner may run `rate_tolerance` batches ahead of the
+//!   transitions stored, and transitions are stored only while the learner is at most
+//!   `rate_tolerance` batches behind them (the replay server holds the rest, unacknowledged,
+//!   so the actors wait). A larger tolerance lets actors and learner drift further apart
+//!   before one waits: more throughput when their speeds wobble, staler parameters for the
+//!   actors and staler data for the learner.
 //!
 //! The batches counted against the schedule are those the learner has received in the run
 //! (`drawn`, which it restores from its checkpoint when it resumes), so what a killed
@@ -68,9 +73,30 @@ impl RateLimiter {
         drawn < self.due(inserted) + slack
     }
 
+    /// May a chunk be stored now, with `inserted` stored and `drawn` batches received by the
+    /// learner? Always under sync (the actor waits for each block's parameters instead).
+    pub fn may_insert(&self, inserted: u64, drawn: u64) -> bool {
+        match self.schedule {
+            Schedule::Sync => true,
+            Schedule::Async => self.due(inserted) <= drawn + self.tolerance,
+        }
+    }
+
     /// The budget is stored and every batch it owes has been drawn.
     pub fn finished(&self, inserted: u64, drawn: u64) -> bool {
         inserted >= self.total_steps && drawn >= self.due(self.total_steps)
+    }
+
+    pub fn tolerance(&self) -> u64 {
+        self.tolerance
+    }
+
+    /// Batches drawn per transition stored beyond `update_after`: the ratio held (0 before any).
+    pub fn measured_ratio(&self, inserted: u64, drawn: u64) -> f64 {
+        match inserted.checked_sub(self.update_after) {
+            Some(beyond) if beyond > 0 => drawn as f64 / beyond as f64,
+            _ => 0.0,
+        }
     }
 
     pub fn total_steps(&self) -> u64 {
@@ -121,6 +147,15 @@ mod tests {
         assert!(!limiter.may_sample(1000, 0), "nothing before update_after");
         assert_eq!(limiter.due(3000), 2000);
         assert!(limiter.may_sample(3000, 2099) && !limiter.may_sample(3000, 2100));
+    }
+
+    #[test]
+    fn async_inserts_wait_for_a_learner_more_than_the_tolerance_behind() {
+        let async_ = limiter(Schedule::Async);
+        assert!(async_.may_insert(1000, 0) && async_.may_insert(1100, 0), "100 owed, the tolerance");
+        assert!(!async_.may_insert(1101, 0), "101 owed to a learner that drew none");
+        assert!(async_.may_insert(3000, 1900) && !async_.may_insert(3000, 1899));
+        assert!(limiter(Schedule::Sync).may_insert(9000, 0), "sync never holds inserts");
     }
 
     #[test]

@@ -220,6 +220,9 @@ pub struct InsertAck {
     pub below: u64,
     /// The run's step budget is stored: nothing more will be, so the actor stops acting.
     pub budget_stored: bool,
+    /// Wait before sending more: the learner is more than the rate tolerance behind what is
+    /// stored, and the replay server holds chunks back until it catches up.
+    pub hold: bool,
 }
 
 /// Learner → replay (query on `replay/sample`).

@@ -80,6 +80,13 @@ pub enum MetricBody {
         /// Snapshots written since this server started.
         #[serde(default)]
         snapshots: u64,
+        /// Async: the batches the learner has drawn per transition stored beyond
+        /// `update_after`, the ratio the rate limiter holds (0 before any).
+        #[serde(default)]
+        samples_per_insert: f64,
+        /// Chunks held back (unstored, their actors waiting) until the learner catches up.
+        #[serde(default)]
+        held: u64,
     },
     /// Replay server: the run's step count passed the end of an epoch. Carries the
     /// training episodes that ended in it; evaluators test `params_version`.
@@ -89,9 +96,13 @@ pub enum MetricBody {
         /// The version the actor whose transitions closed the epoch was acting with.
         params_version: u64,
         /// The updates the parameters tested for this epoch must include: under sync what
-        /// the sequential trainer had done by then; under async 0, except for the last
-        /// epoch, which waits for every update the budget owes.
+        /// the sequential trainer had done by then; under async what the epoch's steps owe
+        /// less the rate tolerance, and for the last epoch every update the budget owes.
         min_updates: u64,
+        /// The batches the learner had drawn per transition stored beyond `update_after`
+        /// when the epoch ended.
+        #[serde(default)]
+        samples_per_insert: f64,
         train_returns: Vec<f64>,
         train_lengths: Vec<u32>,
         /// The run's step budget is reached; this is the last epoch.

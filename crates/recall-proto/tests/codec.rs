@@ -145,7 +145,7 @@ fn control() -> Control {
 }
 
 fn insert_ack() -> InsertAck {
-    InsertAck { life: 0x0123_4567_89ab_cdef, below: 13, budget_stored: true }
+    InsertAck { life: 0x0123_4567_89ab_cdef, below: 13, budget_stored: true, hold: false }
 }
 
 /// One encoding of every message type and every enum variant.
@@ -776,7 +776,7 @@ fn documented_layout_matches_encoder() {
         ),
         (encode(&control()), Wire::new(Kind::Control).variant(0).str("operator asked").0),
         (encode(&Control::Snapshot), Wire::new(Kind::Control).variant(1).0),
-        (encode(&insert_ack()), Wire::new(Kind::InsertAck).u64(0x0123_4567_89ab_cdef).u64(13).bool(true).0),
+        (encode(&insert_ack()), Wire::new(Kind::InsertAck).u64(0x0123_4567_89ab_cdef).u64(13).bool(true).bool(false).0),
     ];
     for (encoded, documented) in layouts {
         assert_eq!(encoded, documented);
@@ -819,7 +819,7 @@ fn documented_sizes_match_the_encoder() {
     assert_eq!(encode(&snapshot).len(), 29 + snapshot.safetensors.len());
     assert_eq!(encode(&control()).len(), 17 + len("operator asked"));
     assert_eq!(encode(&Control::Snapshot).len(), 9);
-    assert_eq!(encode(&insert_ack()).len(), 22);
+    assert_eq!(encode(&insert_ack()).len(), 23);
 }
 
 /// The size formula of docs/protocol.md for a transition chunk.
@@ -905,6 +905,8 @@ fn metric_bodies() -> Vec<(&'static str, MetricBody)> {
                 gaps: 0,
                 over_budget: 0,
                 snapshots: 1,
+                samples_per_insert: 0.5,
+                held: 2,
             },
         ),
         (
@@ -914,6 +916,7 @@ fn metric_bodies() -> Vec<(&'static str, MetricBody)> {
                 env_steps: 5000,
                 params_version: 7,
                 min_updates: 4000,
+                samples_per_insert: 1.0,
                 train_returns: vec![-1200.0, -980.5],
                 train_lengths: vec![200, 200],
                 last: false,
@@ -999,17 +1002,28 @@ fn metric_json_uses_the_documented_field_names() {
             "cut_short",
             "duplicates",
             "gaps",
+            "held",
             "insert_rate",
             "inserted",
             "over_budget",
             "rejected",
             "sample_rate",
             "sampled",
+            "samples_per_insert",
             "size",
             "snapshots",
             "stored_by_actor",
         ],
-        &["env_steps", "epoch", "last", "min_updates", "params_version", "train_lengths", "train_returns"],
+        &[
+            "env_steps",
+            "epoch",
+            "last",
+            "min_updates",
+            "params_version",
+            "samples_per_insert",
+            "train_lengths",
+            "train_returns",
+        ],
         &["params_version", "rejected", "skipped_non_finite", "updates", "updates_per_sec", "wait_share"],
         &["epoch", "reports", "updates"],
         &["distances", "env_steps", "epoch", "last", "lengths", "params_version", "returns", "updates"],
