@@ -307,6 +307,8 @@ pub struct ParamSnapshot {
     pub version: u64,
     /// Critic updates the learner had applied.
     pub updates: u64,
+    /// Read in one copy, not byte by byte (the wire bytes are those of a `Vec<u8>`).
+    #[serde(with = "serde_bytes")]
     pub safetensors: Vec<u8>,
 }
 

@@ -530,13 +530,17 @@ fn huge_length_prefixes_fail_fast() {
         let bytes = Wire::new(Kind::ClaimRequest).u64(claimed).raw(b"a").0;
         assert!(malformed_reason(decode::<ClaimRequest>(&bytes), Kind::ClaimRequest).contains("LimitExceeded"));
 
-        // ParamSnapshot { safetensors: <claimed> bytes }
+        // ParamSnapshot { safetensors: <claimed> bytes }: read as one slice, checked against
+        // the limit first, like strings.
         let bytes = Wire::new(Kind::ParamSnapshot).u64(1).u64(2).u64(claimed).raw(&[0; 16]).0;
-        assert!(malformed_reason(decode::<ParamSnapshot>(&bytes), Kind::ParamSnapshot).contains("UnexpectedEnd"));
+        assert!(malformed_reason(decode::<ParamSnapshot>(&bytes), Kind::ParamSnapshot).contains("LimitExceeded"));
 
         // TransitionChunk whose `terminated` claims <claimed> bools.
         let bytes = Wire::new(Kind::TransitionChunk)
             .str("a")
+            .u64(0)
+            .u64(0)
+            .u64(0)
             .u64(0)
             .u64(0)
             .u32(0)
