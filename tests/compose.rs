@@ -373,7 +373,9 @@ fn a_killed_actor_is_stored_truncated_and_its_instance_taken_again() {
     assert_eq!(Deployment::last_row_steps(&progress), 40_000.0, "{progress}");
     let replay = deployment.logs("replay");
     let cut = deployment.newest("replay").unwrap()["cut_short"].as_u64().unwrap();
-    assert!(cut >= 1 || replay.contains("actor gone between episodes"), "no episode was cut:\n{replay}");
+    // A killed actor restarted in its container keeps its id; its new life's first chunk
+    // cuts what the old one left open.
+    assert!(cut >= 1 || replay.contains("between episodes: nothing to truncate"), "no episode was cut:\n{replay}");
 }
 
 #[test]

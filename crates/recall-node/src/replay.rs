@@ -59,6 +59,8 @@ enum Event {
 
 /// How long a gone actor must stay quiet before its open episodes are cut.
 const GONE_ACTOR_QUIET: Duration = Duration::from_secs(2);
+/// How long a stopping server still takes the chunks on their way.
+const STOP_DRAIN: Duration = Duration::from_millis(300);
 /// Events handled before the journal is flushed and the actors acknowledged.
 const EVENTS_PER_ROUND: usize = 256;
 /// Slots a snapshot copies per round, about 3 MB of HalfCheetah transitions.
@@ -150,6 +152,18 @@ pub fn run(context: &RunContext, id: &str, data: Option<&DataDir>) -> anyhow::Re
         }
         server.persist(now)?;
         server.report();
+    }
+    // Chunks on their way when the run stopped are counted and acknowledged: the actors
+    // wait a moment for that before they exit.
+    let draining = Instant::now();
+    while draining.elapsed() < STOP_DRAIN {
+        while let Ok(event) = inbox.recv_timeout(Duration::from_millis(20)) {
+            if let Event::Insert(bytes) = event {
+                server.receive(bytes, Instant::now())?;
+            }
+        }
+        server.release_held(Instant::now())?;
+        server.acknowledge()?;
     }
     let snapshot = server.snapshot_on_stop();
     server.last_report = Instant::now() - Duration::from_secs(1);
@@ -680,10 +694,12 @@ impl ReplayServer {
     fn cut_other_lives(&mut self, actor: &str, life: u64) -> anyhow::Result<()> {
         let open: Vec<(String, u64, u64)> =
             self.state.open.keys().filter(|(a, l, _)| a == actor && *l != life).cloned().collect();
+        let mut cut = false;
         for episode in open {
             let key = self.state.open.remove(&episode).expect("listed above");
             if self.store.truncate_episode(key) {
                 self.state.cut_short += 1;
+                cut = true;
                 if !self.replaying {
                     info!(
                         actor,
@@ -692,6 +708,9 @@ impl ReplayServer {
                     );
                 }
             }
+        }
+        if !cut && !self.replaying {
+            info!(actor, "actor restarted between episodes: nothing to truncate");
         }
         Ok(())
     }
