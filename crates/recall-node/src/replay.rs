@@ -424,7 +424,7 @@ impl ReplayServer {
             for entry in entries {
                 match entry {
                     Entry::Chunk(bytes) => self.receive(bytes, Instant::now())?,
-                    Entry::Cut { actor } => self.cut_open_episodes(&actor, 0)?,
+                    Entry::Cut { actor } => self.cut_open_episodes(&actor, 0),
                 }
             }
             self.replaying = false;
@@ -513,7 +513,7 @@ impl ReplayServer {
     fn accept(&mut self, chunk: TransitionChunk, bytes: Vec<u8>, now: Instant) -> anyhow::Result<()> {
         let known = self.state.deliveries.get(&chunk.actor).map(|d| d.life);
         if known.is_some_and(|life| life != chunk.life) {
-            self.cut_other_lives(&chunk.actor, chunk.life)?;
+            self.cut_other_lives(&chunk.actor, chunk.life);
         }
         if known != Some(chunk.life) {
             // A life first seen: what it sent before (to an earlier server) is not owed here.
@@ -685,60 +685,50 @@ impl ReplayServer {
             if let Some(persistence) = &mut self.persistence {
                 persistence.journal.append(&Entry::Cut { actor: actor.clone() })?;
             }
-            self.cut_open_episodes(&actor, gone.late_chunks)?;
+            self.cut_open_episodes(&actor, gone.late_chunks);
         }
         Ok(())
     }
 
     /// The first chunk of a new life of `actor`: what its earlier lives left open is cut.
-    fn cut_other_lives(&mut self, actor: &str, life: u64) -> anyhow::Result<()> {
-        let open: Vec<(String, u64, u64)> =
-            self.state.open.keys().filter(|(a, l, _)| a == actor && *l != life).cloned().collect();
-        let mut cut = false;
-        for episode in open {
-            let key = self.state.open.remove(&episode).expect("listed above");
-            if self.store.truncate_episode(key) {
-                self.state.cut_short += 1;
-                cut = true;
-                if !self.replaying {
-                    info!(
-                        actor,
-                        episode = episode.2,
-                        "actor restarted: its last life's open episode is stored as truncated"
-                    );
-                }
-            }
+    fn cut_other_lives(&mut self, actor: &str, life: u64) {
+        let cut = self.truncate_open_episodes(actor, Some(life));
+        if self.replaying {
+            return;
         }
-        if !cut && !self.replaying {
-            info!(actor, "actor restarted between episodes: nothing to truncate");
+        match cut.as_slice() {
+            [] => info!(actor, "actor restarted between episodes: nothing to truncate"),
+            episodes => info!(actor, ?episodes, "actor restarted: its last life's open episode is stored as truncated"),
         }
-        Ok(())
     }
 
-    /// Marks the last stored step of what `actor` left open truncated. An actor that went
-    /// between two episodes (after one's last step, before the next one's first) left none.
-    fn cut_open_episodes(&mut self, actor: &str, late_chunks: u64) -> anyhow::Result<()> {
-        let open: Vec<(String, u64, u64)> = self.state.open.keys().filter(|(a, _, _)| a == actor).cloned().collect();
-        let mut cut = false;
+    /// Marks the last stored step of what a gone `actor` left open truncated. An actor that
+    /// went between two episodes (after one's last step, before the next one's first) left none.
+    fn cut_open_episodes(&mut self, actor: &str, late_chunks: u64) {
+        let cut = self.truncate_open_episodes(actor, None);
+        if self.replaying {
+            return;
+        }
+        match cut.as_slice() {
+            [] => info!(actor, late_chunks, "actor gone between episodes: nothing to truncate"),
+            episodes => info!(actor, ?episodes, late_chunks, "actor gone: its open episode is stored as truncated"),
+        }
+    }
+
+    /// Truncates every episode `actor` has open but those of life `keep`; returns the
+    /// actor's episode numbers of those whose last step the store still held.
+    fn truncate_open_episodes(&mut self, actor: &str, keep: Option<u64>) -> Vec<u64> {
+        let open: Vec<(String, u64, u64)> =
+            self.state.open.keys().filter(|(a, l, _)| a == actor && Some(*l) != keep).cloned().collect();
+        let mut cut = Vec::new();
         for episode in open {
             let key = self.state.open.remove(&episode).expect("listed above");
             if self.store.truncate_episode(key) {
                 self.state.cut_short += 1;
-                cut = true;
-                if !self.replaying {
-                    info!(
-                        actor,
-                        episode = episode.2,
-                        late_chunks,
-                        "actor gone: its open episode is stored as truncated"
-                    );
-                }
+                cut.push(episode.2);
             }
         }
-        if !cut && !self.replaying {
-            info!(actor, late_chunks, "actor gone between episodes: nothing to truncate");
-        }
-        Ok(())
+        cut
     }
 
     fn answer(&mut self, query: &Query) {
@@ -1255,15 +1245,21 @@ mod tests {
             .collect()
     }
 
+    /// A server with its data in `dir` that stored chunks `0..chunks` and wrote a snapshot.
+    fn snapshotted(dir: &Path, chunks: u64) -> ReplayServer {
+        let mut server = unheld();
+        with_data(&mut server, dir, false).unwrap();
+        for seq in 0..chunks {
+            server.receive(numbered(seq), Instant::now()).unwrap();
+        }
+        server.snapshot_on_stop().unwrap();
+        server
+    }
+
     #[test]
     fn a_restarted_server_has_its_snapshot_and_journal_and_goes_on_alike() {
         let dir = tempfile::tempdir().unwrap();
-        let mut first = unheld();
-        with_data(&mut first, dir.path(), false).unwrap();
-        for seq in 0..20 {
-            first.receive(numbered(seq), Instant::now()).unwrap();
-        }
-        first.snapshot_on_stop().unwrap();
+        let mut first = snapshotted(dir.path(), 20);
         for seq in 20..30 {
             first.receive(numbered(seq), Instant::now()).unwrap();
         }
@@ -1323,12 +1319,7 @@ mod tests {
     #[test]
     fn an_unreadable_snapshot_is_refused_by_name_and_fresh_starts_over() {
         let dir = tempfile::tempdir().unwrap();
-        let mut original = unheld();
-        with_data(&mut original, dir.path(), false).unwrap();
-        for seq in 0..8 {
-            original.receive(numbered(seq), Instant::now()).unwrap();
-        }
-        original.snapshot_on_stop().unwrap();
+        snapshotted(dir.path(), 8);
         let path = dir.path().join(snapshot::FILE_NAME);
         let good = std::fs::read(&path).unwrap();
         let mut flipped = good.clone();
