@@ -15,7 +15,9 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use recall_proto::{Control, Keys, Metric, MetricBody, PROTOCOL_VERSION, ParamSnapshot, decode, encode};
+use recall_proto::{
+    Control, Keys, Metric, MetricBody, PROTOCOL_VERSION, ParamSnapshot, TransitionChunk, decode, encode,
+};
 use serde_json::Value;
 use zenoh::Wait;
 
@@ -661,6 +663,118 @@ fn three_fast_actors_are_held_to_the_ratio() {
             );
         }
     }
+}
+
+/// One stored step as the test compares it: the episode, then every float
+/// (`o, a, r, o'`) and the flags.
+type StepFloats = (u64, Vec<f32>, bool, bool);
+
+/// The first `steps` transitions each of `lanes` sends in a run of LSTM-TD3 on a flickering
+/// Pendulum whose learner never updates (one fixed policy, no start steps), with an actor
+/// process for each entry of `actors` (its extra arguments).
+fn first_transitions(
+    dir: &Path,
+    run: &str,
+    actors: &[&[&str]],
+    lanes: &[String],
+    steps: usize,
+) -> Vec<Vec<StepFloats>> {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let sets = [
+        "task=\"Pendulum/POMDP-FLK(0.2)\"",
+        "algo.name=\"lstm-td3\"",
+        "train.schedule=\"async\"",
+        "train.start_steps=0",
+        "train.update_after=1000000",
+        "train.total_steps=2000000",
+    ];
+    let role = |name: &str, extra: &[&str]| role_args(name, run, &endpoint, &sets, extra);
+    let _router =
+        Process::recall(dir, &format!("{run}-router"), &["router".into(), "--listen".into(), endpoint.clone()]);
+    std::thread::sleep(Duration::from_millis(500));
+    let session = client(&endpoint, None).unwrap();
+    let chunks = Arc::new(Mutex::new(Vec::new()));
+    let sink = chunks.clone();
+    let _inserts = session
+        .declare_subscriber(Keys::new(run).unwrap().replay_insert())
+        .callback(move |sample| {
+            let chunk: TransitionChunk = decode(&sample.payload().to_bytes()).unwrap();
+            sink.lock().unwrap().push(chunk);
+        })
+        .wait()
+        .unwrap();
+    let mut processes = vec![
+        Process::recall(dir, &format!("{run}-env"), &role("env serve", &["--instances", "4"])),
+        Process::recall(dir, &format!("{run}-replay"), &role("replay", &[])),
+        Process::recall(dir, &format!("{run}-learner"), &role("learner", &[])),
+    ];
+    for (i, extra) in actors.iter().enumerate() {
+        processes.push(Process::recall(dir, &format!("{run}-actor{i}"), &role("actor", extra)));
+    }
+    let logs: Vec<Logs> = processes.iter().map(Process::logs).collect();
+    let by_lane = || {
+        let mut chunks = chunks.lock().unwrap().clone();
+        chunks.sort_by_key(|c| (c.actor.clone(), c.seq));
+        chunks.dedup_by_key(|c| (c.actor.clone(), c.seq));
+        lanes
+            .iter()
+            .map(|lane| {
+                let mut bits = Vec::new();
+                for c in chunks.iter().filter(|c| &c.actor == lane) {
+                    let (o, a) = (c.obs_dim as usize, c.act_dim as usize);
+                    for t in 0..c.reward.len() {
+                        let floats = c.obs[t * o..][..o]
+                            .iter()
+                            .chain(&c.act[t * a..][..a])
+                            .chain([&c.reward[t]])
+                            .chain(&c.next_obs[t * o..][..o]);
+                        bits.push((c.episode, floats.copied().collect(), c.terminated[t], c.truncated[t]));
+                    }
+                }
+                bits.truncate(steps);
+                bits
+            })
+            .collect::<Vec<_>>()
+    };
+    wait_for("every lane's first transitions", Duration::from_secs(120), &logs, || {
+        by_lane().iter().all(|bits| bits.len() == steps)
+    });
+    let transitions = by_lane();
+    session.close().wait().unwrap();
+    transitions
+}
+
+/// An actor driving four instances with one batched forward pass sends, lane for lane, the
+/// transitions four one-instance actors send (same seeds, the same fixed parameters):
+/// batching changes speed, not behaviour. Up to rounding: a batch's matrix products sum in
+/// another order than a single row's, so actions differ in their last bits, and the
+/// trajectories they lead to by little more.
+#[test]
+fn an_actor_of_four_envs_sends_what_four_actors_of_one_send() {
+    let dir = tempfile::tempdir().unwrap();
+    let steps = 260; // past the end of each lane's first 200-step episode
+    let batched_lanes: Vec<String> = (0..4).map(|i| format!("actor0.{i}")).collect();
+    let batched = first_transitions(dir.path(), "lanes", &[&["--index", "0", "--envs", "4"]], &batched_lanes, steps);
+    let single_lanes: Vec<String> = (0..4).map(|i| format!("actor{i}")).collect();
+    let indices: Vec<String> = (0..4).map(|i| i.to_string()).collect();
+    let actors: Vec<[&str; 2]> = indices.iter().map(|i| ["--index", i.as_str()]).collect();
+    let actors: Vec<&[&str]> = actors.iter().map(|a| a.as_slice()).collect();
+    let single = first_transitions(dir.path(), "singles", &actors, &single_lanes, steps);
+    let mut worst = 0.0f32;
+    for (lane, (b, s)) in batched.iter().zip(&single).enumerate() {
+        assert_eq!(b.iter().map(|t| t.0).max(), Some(1), "lane {lane} started a second episode");
+        for (t, (b, s)) in b.iter().zip(s).enumerate() {
+            let differs = b.1.iter().zip(&s.1).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max);
+            worst = worst.max(differs);
+            assert!(
+                (b.0, b.2, b.3) == (s.0, s.2, s.3) && differs <= 1e-4,
+                "lane {lane}, step {t}: the batched actor sent {b:?}, actor{lane} {s:?}"
+            );
+        }
+    }
+    println!("largest difference between a lane's and its one-instance actor's floats: {worst:e}");
+    let first_actions = |lane: &[StepFloats]| lane[0].1[3];
+    assert_ne!(first_actions(&batched[0]), first_actions(&batched[1]), "lanes have their own random streams");
 }
 
 /// The rows of a `progress.txt` without its last column (`Time`).

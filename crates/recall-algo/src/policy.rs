@@ -5,6 +5,7 @@
 //! the bounds (Spinning Up's `get_action`); SAC samples its policy. Without exploration
 //! (test mode) the TD3 family returns `mu(o, h)` and SAC the squashed mean.
 
+use candle_core::{Device, Tensor};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use recall_config::{Algorithm, RunConfig};
@@ -13,7 +14,7 @@ use recall_nn::kernels::with_host;
 use recall_nn::{ActionScale, Actor, GaussianActor, NetSpec, Observation, ObservationRows, snapshot_builder};
 
 use crate::AlgoError;
-use crate::sac::standard_normal;
+use crate::sac::normal_draws;
 
 /// An acting-only policy.
 pub struct Policy {
@@ -67,19 +68,47 @@ impl Policy {
         hist_len: u32,
         explore: Option<&mut ChaCha8Rng>,
     ) -> Result<Vec<f32>, AlgoError> {
-        let o = Observation::new(&self.spec, ObservationRows { obs, hist_obs, hist_act, hist_len: &[hist_len] })?;
+        let rows = ObservationRows { obs, hist_obs, hist_act, hist_len: &[hist_len] };
+        match explore {
+            None => self.act_batch(rows, None),
+            Some(rng) => self.act_batch(rows, Some(&mut [rng])),
+        }
+    }
+
+    /// The actions `[B·A]` for a batch of rows in one forward pass. With `explore`, row
+    /// `b` draws its noise from `explore[b]` alone, exactly as [`act`](Self::act) on that
+    /// row draws it, so a batch acts as its rows would one at a time, up to rounding: gemm
+    /// picks its kernel and blocking by the number of rows, and each sums a product's terms
+    /// in its own order, so a row's action may differ in its last bits (about 1e-7).
+    pub fn act_batch(
+        &self,
+        rows: ObservationRows<'_>,
+        explore: Option<&mut [&mut ChaCha8Rng]>,
+    ) -> Result<Vec<f32>, AlgoError> {
+        let batch = rows.hist_len.len();
+        if let Some(rngs) = &explore
+            && rngs.len() != batch
+        {
+            return Err(AlgoError::Config(format!("{batch} rows but {} noise generators", rngs.len())));
+        }
+        let o = Observation::new(&self.spec, rows)?;
+        let act_dim = self.spec.act_dim;
         let action = match (&self.net, explore) {
             (PolicyNet::Deterministic(actor), None) => actor.forward(&o)?.action,
-            (PolicyNet::Deterministic(actor), Some(rng)) => {
-                let mut a = with_host(&actor.forward(&o)?.action, |a| a.to_vec())?;
+            (PolicyNet::Deterministic(actor), Some(rngs)) => {
+                let mut actions = with_host(&actor.forward(&o)?.action, |a| a.to_vec())?;
                 let normal = Normal::new(0.0, self.act_noise).map_err(|e| AlgoError::Config(e.to_string()))?;
-                a.iter_mut().for_each(|a| *a += normal.sample(rng));
-                self.bounds.clamp(&mut a);
-                return Ok(a);
+                for (a, rng) in actions.chunks_mut(act_dim).zip(rngs) {
+                    a.iter_mut().for_each(|a| *a += normal.sample(*rng));
+                    self.bounds.clamp(a);
+                }
+                return Ok(actions);
             }
             (PolicyNet::Gaussian(actor), None) => actor.mean_action(&o)?,
-            (PolicyNet::Gaussian(actor), Some(rng)) => {
-                actor.sample(&o, &standard_normal(rng, 1, self.spec.act_dim)?)?.action
+            (PolicyNet::Gaussian(actor), Some(rngs)) => {
+                let eps: Vec<f32> = rngs.iter_mut().flat_map(|rng| normal_draws(rng, act_dim)).collect();
+                let eps = Tensor::from_vec(eps, (batch, act_dim), &Device::Cpu)?;
+                actor.sample(&o, &eps)?.action
             }
         };
         Ok(with_host(&action, |a| a.to_vec())?)

@@ -220,6 +220,10 @@ impl Sac {
 
 /// `[B, A]` draws of `N(0, 1)` from the host generator.
 pub(crate) fn standard_normal(rng: &mut ChaCha8Rng, batch: usize, act_dim: usize) -> Result<Tensor, AlgoError> {
-    let eps: Vec<f32> = (0..batch * act_dim).map(|_| StandardNormal.sample(rng)).collect();
-    Ok(Tensor::from_vec(eps, (batch, act_dim), &Device::Cpu)?)
+    Ok(Tensor::from_vec(normal_draws(rng, batch * act_dim), (batch, act_dim), &Device::Cpu)?)
+}
+
+/// `n` draws of `N(0, 1)` from the host generator.
+pub(crate) fn normal_draws(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
+    (0..n).map(|_| StandardNormal.sample(rng)).collect()
 }

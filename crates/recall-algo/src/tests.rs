@@ -411,3 +411,60 @@ fn agents_and_policies_can_move_to_other_threads() {
     send::<Policy>();
     sync::<Policy>();
 }
+
+/// `rows` random policy rows of HalfCheetah's sizes (26, 6) with windows of 5, each of a
+/// random history length, zero after it.
+fn policy_rows(seed: u64, rows: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>, Vec<u32>) {
+    let (o, a, l) = (26, 6, 5);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut uniform = |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random_range(-1.0..1.0)).collect() };
+    let (obs, mut hist_obs, mut hist_act) = (uniform(rows * o), uniform(rows * l * o), uniform(rows * l * a));
+    let lens: Vec<u32> = (0..rows as u32).map(|b| (b * 7 + seed as u32) % (l as u32 + 1)).collect();
+    for (b, &len) in lens.iter().enumerate() {
+        hist_obs[(b * l + len as usize) * o..(b + 1) * l * o].fill(0.0);
+        hist_act[(b * l + len as usize) * a..(b + 1) * l * a].fill(0.0);
+    }
+    (obs, hist_obs, hist_act, lens)
+}
+
+/// Entries of `a` and `b` agree within `1e-5`: what gemm's row-count-dependent summation
+/// order leaves of a difference.
+fn assert_close(a: &[f32], b: &[f32], what: &str) {
+    assert_eq!(a.len(), b.len(), "{what}");
+    let worst = a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+    assert!(worst <= 1e-5, "{what}: differs by {worst}");
+}
+
+/// The batched forward pass that lets one actor drive many environments acts on each row
+/// as on that row alone, up to rounding, at the paper's network sizes and any batch size,
+/// with each row's noise from its own generator.
+#[test]
+fn a_batch_of_rows_acts_exactly_as_its_rows_one_at_a_time() {
+    let (o, a, l) = (26, 6, 5);
+    let bounds = ActionBounds { low: vec![-1.0; a], high: vec![1.0; a] };
+    for algo in [Algorithm::Td3, Algorithm::Td3Ow, Algorithm::Sac, Algorithm::LstmTd3] {
+        let mut c = RunConfig { seed: 5, ..RunConfig::default() };
+        (c.algo.name, c.algo.history_length) = (algo, l);
+        let agent = Agent::new(&c, o, a, &bounds).unwrap();
+        let policy = agent.policy();
+        for rows in [1, 2, 3, 8, 17, 64] {
+            let (obs, hist_obs, hist_act, lens) = policy_rows(rows as u64, rows);
+            let batched =
+                recall_nn::ObservationRows { obs: &obs, hist_obs: &hist_obs, hist_act: &hist_act, hist_len: &lens };
+            let one = |b: usize, rng: Option<&mut ChaCha8Rng>| {
+                let (ho, ha) = (&hist_obs[b * l * o..][..l * o], &hist_act[b * l * a..][..l * a]);
+                policy.act(&obs[b * o..][..o], ho, ha, lens[b], rng).unwrap()
+            };
+            let singly: Vec<f32> = (0..rows).flat_map(|b| one(b, None)).collect();
+            let what = format!("{algo:?}, {rows} rows, test mode");
+            assert_close(&policy.act_batch(batched, None).unwrap(), &singly, &what);
+            let generators = || (0..rows as u64).map(|b| ChaCha8Rng::seed_from_u64(100 + b)).collect::<Vec<_>>();
+            let mut rngs = generators();
+            let singly: Vec<f32> = (0..rows).flat_map(|b| one(b, Some(&mut rngs[b]))).collect();
+            let mut rngs = generators();
+            let mut refs: Vec<&mut ChaCha8Rng> = rngs.iter_mut().collect();
+            let what = format!("{algo:?}, {rows} rows, exploring");
+            assert_close(&policy.act_batch(batched, Some(&mut refs)).unwrap(), &singly, &what);
+        }
+    }
+}

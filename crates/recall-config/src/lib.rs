@@ -172,8 +172,11 @@ pub struct ReplayConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct NodeConfig {
-    /// Rollout workers `recall train` starts (each with its own environment instance).
+    /// Rollout workers `recall train` starts.
     pub actors: usize,
+    /// Environment instances each actor drives, acting on them all with one batched
+    /// forward pass of the policy per step (`recall actor --envs K`).
+    pub envs_per_actor: usize,
     /// Transitions an actor sends to the replay server at most per message.
     pub chunk_size: usize,
     /// Async schedule: updates between parameter snapshots (sync: every block).
@@ -272,7 +275,15 @@ impl Default for ReplayConfig {
 
 impl Default for NodeConfig {
     fn default() -> Self {
-        Self { actors: 1, chunk_size: 50, params_every: 50, prefetch: 2, env_timeout_ms: 2_000, unacked_limit: 120_000 }
+        Self {
+            actors: 1,
+            envs_per_actor: 1,
+            chunk_size: 50,
+            params_every: 50,
+            prefetch: 2,
+            env_timeout_ms: 2_000,
+            unacked_limit: 120_000,
+        }
     }
 }
 
@@ -401,6 +412,7 @@ impl RunConfig {
         positive("replay.samples_per_insert", self.replay.samples_per_insert)?;
         let node = &self.node;
         positive("node.actors", node.actors as f64)?;
+        positive("node.envs_per_actor", node.envs_per_actor as f64)?;
         positive("node.chunk_size", node.chunk_size as f64)?;
         positive("node.params_every", node.params_every as f64)?;
         positive("node.prefetch", node.prefetch as f64)?;
@@ -410,6 +422,15 @@ impl RunConfig {
             return Err((
                 "node.actors",
                 format!("{} actors need train.schedule = \"async\": the sync schedule has one clock", node.actors),
+            ));
+        }
+        if t.schedule == Schedule::Sync && node.envs_per_actor > 1 {
+            return Err((
+                "node.envs_per_actor",
+                format!(
+                    "{} environments per actor need train.schedule = \"async\": the sync schedule has one clock",
+                    node.envs_per_actor
+                ),
             ));
         }
         if self.replay.capacity < a.batch_size {

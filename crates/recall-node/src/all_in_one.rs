@@ -41,11 +41,12 @@ pub fn train(
     let context = RunContext::new(session, &embedded.run, config, stop)?;
     let checkpoint = run_dir.as_ref().map(RunDir::checkpoint_path);
     let actors = context.config.node.actors as u64;
+    let instances = context.config.node.actors * context.config.node.envs_per_actor;
     let done = LearnerDone::default();
     let result = std::thread::scope(|scope| {
         let (c, learner_done) = (&context, &done);
         let mut roles = vec![
-            spawn(scope, c, "env".into(), move || env_server::run(c, "env0", actors as usize)),
+            spawn(scope, c, "env".into(), move || env_server::run(c, "env0", instances)),
             spawn(scope, c, "replay".into(), move || replay::run(c, "replay0", None)),
             spawn(scope, c, "learner".into(), move || {
                 let result = learner::run(c, "learner0", checkpoint, false);

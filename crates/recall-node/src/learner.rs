@@ -203,7 +203,7 @@ impl Learner<'_> {
         }
         let snapshot = ParamSnapshot { version: self.version, updates, safetensors: self.agent.actor_snapshot() };
         let bytes = encode(&snapshot);
-        self.context.put_bytes(&self.context.keys.params(), bytes.clone())?;
+        self.context.put_stamped_bytes(&self.context.keys.params(), bytes.clone())?;
         *self.latest.lock().expect("never poisoned") = bytes;
         self.published_updates = Some(updates);
         self.agent.params_version = self.version;

@@ -5,6 +5,7 @@
 //! - [`wire`]: publishing and decoding messages, rejection counters, metrics, stopping;
 //! - [`schedule`]: how many batches the replay server may hand out (sync and async);
 //! - [`env_server`], [`actor`], [`replay`], [`learner`], [`evaluator`]: the roles;
+//! - [`remote_env`]: an env server's instance as an actor claims and steps it;
 //! - [`params`]: the parameter snapshots an actor or evaluator receives;
 //! - [`outbox`]: an actor's chunks until the replay server acknowledges them;
 //! - [`recorder`]: turns a run's metrics into its progress table (whoever records the
@@ -25,6 +26,7 @@ pub mod learner;
 pub mod outbox;
 pub mod params;
 pub mod recorder;
+pub mod remote_env;
 pub mod replay;
 pub mod schedule;
 pub mod wire;

@@ -1,9 +1,11 @@
 //! The parameter snapshots a process receives: every `params/actor` publication, and
-//! at start the learner's latest (`params/latest`), so a late joiner acts at once.
+//! at start the learner's latest (`params/latest`), so a late joiner acts at once. The
+//! learner stamps each publication with its time, so a receiver can tell how long a
+//! snapshot took to reach it ([`ParamsFeed::published`]).
 
-use std::sync::Arc;
 use std::sync::mpsc::{Receiver, channel};
-use std::time::Duration;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, SystemTime};
 
 use recall_proto::ParamSnapshot;
 use tracing::debug;
@@ -13,9 +15,11 @@ use zenoh::pubsub::Subscriber;
 use crate::wire::{Rejections, RunContext, zenoh_error};
 
 pub struct ParamsFeed {
-    inbox: Receiver<Vec<u8>>,
+    inbox: Receiver<(Vec<u8>, Option<SystemTime>)>,
     _subscriber: Subscriber<()>,
     pub rejections: Arc<Rejections>,
+    /// The version of the newest snapshot decoded, and when the learner published it.
+    newest_published: Mutex<Option<(u64, SystemTime)>>,
 }
 
 impl ParamsFeed {
@@ -25,11 +29,27 @@ impl ParamsFeed {
             .session
             .declare_subscriber(context.keys.params())
             .callback(move |sample| {
-                let _ = sender.send(sample.payload().to_bytes().into_owned());
+                let published = sample.timestamp().map(|t| t.get_time().to_system_time());
+                let _ = sender.send((sample.payload().to_bytes().into_owned(), published));
             })
             .wait()
             .map_err(zenoh_error)?;
-        Ok(Self { inbox, _subscriber: subscriber, rejections })
+        Ok(Self { inbox, _subscriber: subscriber, rejections, newest_published: Mutex::new(None) })
+    }
+
+    /// When the learner published snapshot `version`, if it is the newest this feed
+    /// decoded and came stamped.
+    pub fn published(&self, version: u64) -> Option<SystemTime> {
+        let newest = *self.newest_published.lock().expect("never poisoned");
+        newest.filter(|(v, _)| *v == version).map(|(_, at)| at)
+    }
+
+    fn decode(&self, (bytes, published): (Vec<u8>, Option<SystemTime>)) -> Option<ParamSnapshot> {
+        let snapshot: ParamSnapshot = self.rejections.decode(&bytes, "params/actor")?;
+        if let Some(at) = published {
+            *self.newest_published.lock().expect("never poisoned") = Some((snapshot.version, at));
+        }
+        Some(snapshot)
     }
 
     /// Asks the learner for its latest snapshot; it arrives through [`Self::drain`].
@@ -57,12 +77,12 @@ impl ParamsFeed {
 
     /// Every valid snapshot received since the last call, oldest first.
     pub fn drain(&self) -> Vec<ParamSnapshot> {
-        self.inbox.try_iter().filter_map(|bytes| self.rejections.decode(&bytes, "params/actor")).collect()
+        self.inbox.try_iter().filter_map(|received| self.decode(received)).collect()
     }
 
     /// Waits up to `timeout` for the next valid snapshot.
     pub fn next(&self, timeout: Duration) -> Option<ParamSnapshot> {
-        let bytes = self.inbox.recv_timeout(timeout).ok()?;
-        self.rejections.decode(&bytes, "params/actor")
+        let received = self.inbox.recv_timeout(timeout).ok()?;
+        self.decode(received)
     }
 }

@@ -106,7 +106,7 @@ impl RunContext {
     }
 
     pub fn put_bytes(&self, key: &str, bytes: Vec<u8>) -> anyhow::Result<()> {
-        self.put_at(key, bytes, Priority::Data)
+        self.put_at(key, bytes, Priority::Data, false)
     }
 
     /// Transition chunks: bulk data that yields to steps, samples and parameters.
@@ -115,14 +115,21 @@ impl RunContext {
     }
 
     pub fn put_bulk_bytes(&self, key: &str, bytes: Vec<u8>) -> anyhow::Result<()> {
-        self.put_at(key, bytes, Priority::DataLow)
+        self.put_at(key, bytes, Priority::DataLow, false)
     }
 
-    fn put_at(&self, key: &str, bytes: Vec<u8>, priority: Priority) -> anyhow::Result<()> {
+    /// Parameter snapshots: stamped with the time of publishing, so receivers can tell
+    /// how long the broadcast took.
+    pub fn put_stamped_bytes(&self, key: &str, bytes: Vec<u8>) -> anyhow::Result<()> {
+        self.put_at(key, bytes, Priority::Data, true)
+    }
+
+    fn put_at(&self, key: &str, bytes: Vec<u8>, priority: Priority, stamped: bool) -> anyhow::Result<()> {
         self.session
             .put(key, bytes)
             .congestion_control(CongestionControl::Block)
             .priority(priority)
+            .timestamp(stamped.then(|| self.session.new_timestamp()))
             .wait()
             .map_err(zenoh_error)
     }

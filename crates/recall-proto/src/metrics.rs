@@ -51,6 +51,10 @@ pub enum MetricBody {
         /// Transitions dropped unacknowledged because more than `node.unacked_limit` waited.
         #[serde(default)]
         dropped_unacked: u64,
+        /// From the learner publishing the parameters held to the actor holding the policy
+        /// built from them, in milliseconds (0 before any).
+        #[serde(default)]
+        params_latency_ms: f64,
     },
     /// Env server, about once a second.
     Env { instances: u32, claimed: u32, steps: u64, rejected: u64 },

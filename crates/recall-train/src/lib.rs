@@ -18,7 +18,7 @@ pub mod seeds;
 pub mod stats;
 pub mod trainer;
 
-pub use rollout::{EpisodeRunner, StepRecord, TestEpisode};
+pub use rollout::{EpisodeRunner, PolicyRows, StepRecord, TestEpisode};
 pub use run_dir::RunDir;
 pub use seeds::Seeds;
 pub use stats::{EpochRecord, EpochStats};

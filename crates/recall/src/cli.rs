@@ -131,6 +131,11 @@ pub enum RoleCommand {
         /// (`actor-<host>-<pid>`), so replicas started alike never collide.
         #[arg(long)]
         index: Option<u64>,
+        /// Environment instances to drive, acting on them all with one batched forward
+        /// pass per step (sets `node.envs_per_actor`). Lane `i` has the id `<id>.<i>` and
+        /// acts as the one-instance actor of index `index·K + i` would.
+        #[arg(long, value_name = "K")]
+        envs: Option<usize>,
     },
     /// Replay server: store transitions, answer sample requests under the rate limiter.
     Replay {
@@ -171,7 +176,7 @@ pub enum RoleCommand {
 }
 
 /// What every role process takes: the run config, the run name, the connection.
-#[derive(Debug, clap::Args)]
+#[derive(Debug, Clone, clap::Args)]
 pub struct RoleArgs {
     /// The run's TOML config; give every role of a run the same one.
     pub config: Option<PathBuf>,

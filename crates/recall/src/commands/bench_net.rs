@@ -26,8 +26,8 @@ use rand_chacha::ChaCha8Rng;
 use recall_algo::{Agent, Policy};
 use recall_config::RunConfig;
 use recall_env::{Env, build};
-use recall_node::actor::{RemoteEnv, claim_instance};
 use recall_node::all_in_one::{Embedded, train, wait_until_alive};
+use recall_node::remote_env::{RemoteEnv, claim_instance};
 use recall_node::wire::Rejections;
 use recall_node::{Connection, Mode, Role, RunContext, StopSignal};
 use recall_proto::{

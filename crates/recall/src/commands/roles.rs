@@ -148,7 +148,11 @@ fn actor_identity(index: Option<u64>) -> (String, u64) {
 }
 
 pub fn run(command: RoleCommand) -> anyhow::Result<()> {
-    let (context, run) = join(command.args())?;
+    let mut args = command.args().clone();
+    if let RoleCommand::Actor { envs: Some(envs), .. } = &command {
+        args.overrides.push(format!("node.envs_per_actor={envs}"));
+    }
+    let (context, run) = join(&args)?;
     let result = match &command {
         RoleCommand::Actor { index, .. } => {
             let (id, index) = actor_identity(*index);
