@@ -252,3 +252,20 @@ fn a_router_open_beyond_loopback_is_refused_unless_asked_for() {
     assert!(said.contains("refusing to listen on tcp/0.0.0.0:0 without --users"), "{said}");
     assert!(said.contains("--open"), "{said}");
 }
+
+/// `recall bench scaling` runs a distributed run of real processes and reports it: here
+/// one actor of two environments acting alone, for two seconds, with its figure.
+#[test]
+fn bench_scaling_measures_a_run_and_draws_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let args = ["bench", "scaling", "--task", "Pendulum", "--algos", "td3", "--actors", "1", "--envs", "2"];
+    let output = recall(&[&args[..], &["--seconds", "2", "--acting-only", "--plot", "scaling"]].concat(), dir.path());
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(output.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&output.stderr));
+    let row = stdout.lines().find(|l| l.starts_with("| TD3 | 1 × 2 |")).unwrap_or_else(|| panic!("{stdout}"));
+    let steps_per_sec: f64 = row.split('|').nth(3).unwrap().trim().parse().unwrap();
+    assert!(steps_per_sec > 0.0, "{row}");
+    for extension in ["png", "svg"] {
+        assert!(dir.path().join(format!("scaling.{extension}")).exists(), "{extension}");
+    }
+}

@@ -777,6 +777,20 @@ fn an_actor_of_four_envs_sends_what_four_actors_of_one_send() {
     assert_ne!(first_actions(&batched[0]), first_actions(&batched[1]), "lanes have their own random streams");
 }
 
+/// `recall bench fleet` with 64 simulated actors, each its own session through a real
+/// router to a real replay server: every claim is served, and the bench itself fails
+/// unless every transition each one sent was stored exactly once.
+#[test]
+fn a_fleet_of_64_simulated_actors_has_every_transition_stored_once() {
+    let output = Command::new(RECALL)
+        .args(["bench", "fleet", "--actors", "64", "--rate", "50", "--seconds", "3"])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(output.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&output.stderr));
+    assert!(stdout.lines().any(|l| l.starts_with("| 64 at 50 steps/s | 64 of 64,")), "{stdout}");
+}
+
 /// The rows of a `progress.txt` without its last column (`Time`).
 fn rows_without_time(progress: &Path) -> Vec<String> {
     let text = std::fs::read_to_string(progress).unwrap_or_default();

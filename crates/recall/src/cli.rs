@@ -334,6 +334,48 @@ pub enum BenchCommand {
         #[arg(long, default_value_t = 20)]
         rounds: usize,
     },
+    /// Simulated actors (no physics, no forward pass) sending recorded transitions through
+    /// a real router and replay server, while parameters are broadcast to them all.
+    Fleet {
+        /// Fleet sizes, one row each.
+        #[arg(long, value_delimiter = ',', default_value = "16,64,256")]
+        actors: Vec<usize>,
+        /// Environment steps per second each simulated actor sends.
+        #[arg(long, default_value_t = 100.0)]
+        rate: f64,
+        /// Seconds measured per fleet size.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+    },
+    /// Distributed runs (router, env server, replay, learner, actors as processes) with
+    /// more and more actors: steps/s, updates/s, the ratio held, where the time goes; and
+    /// a plot of both rates.
+    Scaling {
+        #[arg(long, default_value = "Hopper")]
+        task: String,
+        #[arg(long, value_delimiter = ',', default_value = "td3,lstm-td3")]
+        algos: Vec<String>,
+        /// Actor processes, one run each.
+        #[arg(long, value_delimiter = ',', default_value = "1,2,4,8")]
+        actors: Vec<usize>,
+        /// Environments each actor drives (`recall actor --envs`).
+        #[arg(long, value_delimiter = ',', default_value = "1,8")]
+        envs: Vec<usize>,
+        /// Seconds measured per run, once the learner is updating.
+        #[arg(long, default_value_t = 20.0)]
+        seconds: f64,
+        /// The figure's path without extension (PNG and SVG are written).
+        #[arg(long, value_name = "PREFIX", default_value = "bench-scaling")]
+        plot: PathBuf,
+        /// No learner updates: the initial policy acts every step and nothing holds the
+        /// actors back, so the actors and env servers are measured alone.
+        #[arg(long)]
+        acting_only: bool,
+        /// Batches the learner owes per stored transition (`replay.samples_per_insert`):
+        /// below 1 the actors rather than the learner limit the run.
+        #[arg(long, default_value_t = 1.0)]
+        samples_per_insert: f64,
+    },
     /// Environment steps per second of `recall train` with 1 and 2 actors.
     EndToEnd {
         #[arg(long, default_value_t = 4000)]
@@ -480,6 +522,31 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Bench(BenchCommand::Broadcast { listeners, rounds }) => {
             commands::bench_net::broadcast(listeners, rounds)
+        }
+        Command::Bench(BenchCommand::Fleet { actors, rate, seconds }) => {
+            commands::bench_fleet::fleet(&actors, rate, seconds)
+        }
+        Command::Bench(BenchCommand::Scaling {
+            task,
+            algos,
+            actors,
+            envs,
+            seconds,
+            plot,
+            acting_only,
+            samples_per_insert,
+        }) => {
+            let sweep = commands::bench_scaling::Sweep {
+                task: &task,
+                algos: &algos,
+                actors: &actors,
+                envs: &envs,
+                seconds,
+                plot: &plot,
+                acting_only,
+                samples_per_insert,
+            };
+            commands::bench_scaling::scaling(&sweep)
         }
         Command::Bench(BenchCommand::EndToEnd { steps }) => commands::bench_net::end_to_end(steps),
         Command::Bench(BenchCommand::Pong { connection }) => commands::bench_net::pong(&connection),

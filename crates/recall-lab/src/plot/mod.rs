@@ -7,7 +7,8 @@
 //! needed and the figures look the same on every machine.
 //!
 //! - [`curves`]: learning curves with a ±std band;
-//! - [`evaluation`]: cross-evaluation bars (Fig. 6) and return against history length (Fig. 7).
+//! - [`evaluation`]: cross-evaluation bars (Fig. 6) and return against history length (Fig. 7);
+//! - [`scaling`]: throughput against the number of actors (`recall bench scaling`).
 
 use std::ops::Range;
 use std::path::{Path, PathBuf};
@@ -22,9 +23,11 @@ use crate::LabError;
 
 pub mod curves;
 pub mod evaluation;
+pub mod scaling;
 
 pub use curves::LearningCurves;
 pub use evaluation::{CrossEvaluation, HistoryEvaluation};
+pub use scaling::{Scaling, ScalingPoint};
 
 /// The family name the embedded font is registered under.
 const FONT: &str = "sans-serif";

@@ -39,7 +39,7 @@ use zenoh::Wait;
 use zenoh::qos::CongestionControl;
 
 /// A child process killed when dropped.
-struct ChildProcess(Child);
+pub(crate) struct ChildProcess(pub(crate) Child);
 
 impl Drop for ChildProcess {
     fn drop(&mut self) {
@@ -48,13 +48,50 @@ impl Drop for ChildProcess {
     }
 }
 
-fn spawn(args: &[String]) -> anyhow::Result<ChildProcess> {
+pub(crate) fn spawn(args: &[String]) -> anyhow::Result<ChildProcess> {
     let exe = std::env::current_exe().context("finding the recall binary")?;
     let child = Command::new(exe).args(args).stdin(Stdio::null()).stdout(Stdio::null()).spawn()?;
     Ok(ChildProcess(child))
 }
 
-fn free_endpoint() -> anyhow::Result<String> {
+/// A child `recall` process whose warnings and errors go to the file `log`.
+pub(crate) fn spawn_logged(args: &[String], log: &std::path::Path) -> anyhow::Result<ChildProcess> {
+    let exe = std::env::current_exe().context("finding the recall binary")?;
+    let stderr = std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
+    let child = Command::new(exe)
+        .args(args)
+        .env("RUST_LOG", "warn")
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(stderr)
+        .spawn()?;
+    Ok(ChildProcess(child))
+}
+
+/// CPU seconds and peak resident memory of a process, from `/proc`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Usage {
+    pub(crate) cpu_secs: f64,
+    pub(crate) peak_mib: f64,
+}
+
+pub(crate) fn usage(pid: u32) -> anyhow::Result<Usage> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).context("reading /proc/<pid>/stat")?;
+    // Fields after the command name, which is in parentheses: utime and stime are the
+    // 12th and 13th, in clock ticks (USER_HZ, 100 on Linux).
+    let fields: Vec<&str> = stat.rsplit_once(')').context("a /proc stat line")?.1.split_whitespace().collect();
+    let ticks: f64 = fields[11].parse::<f64>()? + fields[12].parse::<f64>()?;
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status"))?;
+    let peak_kib: f64 = status
+        .lines()
+        .find_map(|line| line.strip_prefix("VmHWM:"))
+        .and_then(|rest| rest.split_whitespace().next())
+        .context("VmHWM in /proc/<pid>/status")?
+        .parse()?;
+    Ok(Usage { cpu_secs: ticks / 100.0, peak_mib: peak_kib / 1024.0 })
+}
+
+pub(crate) fn free_endpoint() -> anyhow::Result<String> {
     let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
     Ok(format!("tcp/127.0.0.1:{port}"))
 }
@@ -64,13 +101,13 @@ fn client(endpoints: &[String]) -> Connection {
 }
 
 /// Median and 99th percentile in microseconds.
-fn quantiles(mut samples: Vec<Duration>) -> (f64, f64) {
+pub(crate) fn quantiles(mut samples: Vec<Duration>) -> (f64, f64) {
     samples.sort();
     let at = |q: f64| samples[((samples.len() - 1) as f64 * q).round() as usize].as_secs_f64() * 1e6;
     (at(0.5), at(0.99))
 }
 
-fn config(task: &str, overrides: &[&str]) -> anyhow::Result<RunConfig> {
+pub(crate) fn config(task: &str, overrides: &[&str]) -> anyhow::Result<RunConfig> {
     let mut all = vec![format!("task=\"{task}\"")];
     all.extend(overrides.iter().map(|s| s.to_string()));
     Ok(RunConfig::from_toml("bench", "", &all)?)

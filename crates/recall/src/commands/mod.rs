@@ -1,7 +1,9 @@
 //! One file per subcommand, and `run_selection`, the runs `table` and `plot` read.
 
 pub mod bench;
+pub mod bench_fleet;
 pub mod bench_net;
+pub mod bench_scaling;
 pub mod bench_snapshot;
 pub mod env;
 pub mod eval;
