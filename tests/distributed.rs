@@ -791,6 +791,49 @@ fn a_fleet_of_64_simulated_actors_has_every_transition_stored_once() {
     assert!(stdout.lines().any(|l| l.starts_with("| 64 at 50 steps/s | 64 of 64,")), "{stdout}");
 }
 
+/// A router passes on no message larger than the size limit of its key (docs/security.md),
+/// in order with the others: a huge step command never reaches the env server listening
+/// there, while transitions are bounded by the codec alone.
+#[test]
+fn a_router_drops_messages_past_the_size_limit_of_their_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let _router = Process::recall(dir.path(), "router", &["router".into(), "--listen".into(), endpoint.clone()]);
+    std::thread::sleep(Duration::from_millis(500));
+    let listener = client(&endpoint, None).unwrap();
+    let received = Arc::new(Mutex::new(Vec::new()));
+    let sink = received.clone();
+    let _subscriber = listener
+        .declare_subscriber("recall/r1/**")
+        .callback(move |sample| sink.lock().unwrap().push((sample.key_expr().to_string(), sample.payload().len())))
+        .wait()
+        .unwrap();
+    let sender = client(&endpoint, None).unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let sent = [
+        ("recall/r1/env/e0/action", 1_000),
+        ("recall/r1/env/e0/action", 100_000),
+        ("recall/r1/control", 10_000),
+        ("recall/r1/replay/insert", 100_000),
+        ("recall/r1/env/e0/action", 2_000),
+    ];
+    for (key, size) in sent {
+        sender.put(key, vec![7u8; size]).wait().unwrap();
+    }
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while received.lock().unwrap().len() < 3 && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    let received = received.lock().unwrap().clone();
+    let expected =
+        [("recall/r1/env/e0/action", 1_000), ("recall/r1/replay/insert", 100_000), ("recall/r1/env/e0/action", 2_000)];
+    let expected: Vec<(String, usize)> = expected.iter().map(|(k, n)| (k.to_string(), *n)).collect();
+    assert_eq!(received, expected, "a 100 kB step command and a 10 kB control message are dropped");
+    sender.close().wait().unwrap();
+    listener.close().wait().unwrap();
+}
+
 /// The rows of a `progress.txt` without its last column (`Time`).
 fn rows_without_time(progress: &Path) -> Vec<String> {
     let text = std::fs::read_to_string(progress).unwrap_or_default();

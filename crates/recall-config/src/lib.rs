@@ -166,6 +166,9 @@ pub struct ReplayConfig {
     pub snapshot_every_secs: u64,
     /// … and after this many inserted transitions since the last snapshot (0: never by count).
     pub snapshot_every_inserts: u64,
+    /// Transitions per second one actor id may store at most (0: no limit); an actor that
+    /// sends faster waits, so one flooding actor cannot starve the others.
+    pub max_actor_rate: u64,
 }
 
 /// How the roles talk over Zenoh.
@@ -269,6 +272,7 @@ impl Default for ReplayConfig {
             rate_tolerance: 1_000,
             snapshot_every_secs: 300,
             snapshot_every_inserts: 250_000,
+            max_actor_rate: 20_000,
         }
     }
 }

@@ -8,6 +8,10 @@
 //! Rights are on messages a role sends into the router (Zenoh's ingress flow). What it
 //! receives (egress) is only what it subscribed to, queried or declared a queryable for,
 //! so egress is allowed under the run's keys for every user the router knows.
+//!
+//! Every `recall router`, secured or not, also drops messages larger than
+//! [`SIZE_LIMITS`] on the keys of small messages (Zenoh's `low_pass_filter`), so that no
+//! session can push a huge message at the roles that listen there.
 
 use serde_json::{Value, json};
 
@@ -217,6 +221,45 @@ pub fn watch_only(run: &str) -> Value {
     })
 }
 
+/// The largest payload, in bytes, a router passes on under `recall/<run>/`, by message
+/// kind and key: each is far above what a role sends there. Transitions, batches and
+/// parameters are bounded by the codec's limit instead (`MAX_MESSAGE_BYTES`).
+pub const SIZE_LIMITS: &[(&[&str], &str, usize)] = &[
+    (PUT, "control", 4 << 10),
+    (PUT, "env/*/action", 64 << 10),
+    (PUT, "env/*/step", 1 << 20),
+    (&["query", "reply"], "env/claim", 64 << 10),
+    (QUERY, "replay/sample", 4 << 10),
+    (QUERY, "params/latest", 4 << 10),
+    (PUT, "replay/ack/*", 4 << 10),
+    (PUT, "metrics/**", 64 << 10),
+];
+
+/// The router's `low_pass_filter` config for [`SIZE_LIMITS`] on every run's keys.
+pub fn size_limits() -> Value {
+    let limits: Vec<Value> = SIZE_LIMITS
+        .iter()
+        .enumerate()
+        .map(|(i, (messages, key, bytes))| {
+            json!({
+                "id": format!("size-{i}"), "flows": ["ingress"], "messages": messages,
+                "key_exprs": [format!("recall/*/{key}")], "size_limit": bytes,
+            })
+        })
+        .collect();
+    Value::Array(limits)
+}
+
+/// The size limits as a Markdown table (docs/security.md holds it).
+pub fn size_limits_markdown() -> String {
+    let mut out = String::from("| messages | on `recall/<run>/` | at most |\n| --- | --- | --- |\n");
+    for (messages, key, bytes) in SIZE_LIMITS {
+        let size = if bytes % (1 << 20) == 0 { format!("{} MiB", bytes >> 20) } else { format!("{} KiB", bytes >> 10) };
+        out.push_str(&format!("| {} | `{key}` | {size} |\n", messages.join(", ")));
+    }
+    out
+}
+
 /// The rights as a Markdown table, one row per user (docs/security.md holds it).
 pub fn markdown() -> String {
     let mut out = String::from("| user | may send, under `recall/<run>/` |\n| --- | --- |\n");
@@ -269,8 +312,19 @@ mod tests {
     }
 
     #[test]
-    fn docs_security_holds_the_table_of_rights() {
+    fn docs_security_holds_the_table_of_rights_and_of_size_limits() {
         let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/security.md")).unwrap();
         assert!(doc.contains(&markdown()), "docs/security.md must hold this table:\n{}", markdown());
+        let limits = size_limits_markdown();
+        assert!(doc.contains(&limits), "docs/security.md must hold this table:\n{limits}");
+    }
+
+    #[test]
+    fn zenoh_takes_the_size_limits() {
+        let mut config = zenoh::Config::default();
+        config.insert_json5("low_pass_filter", &size_limits().to_string()).unwrap();
+        let taken: Value = serde_json::from_str(&config.get_json("low_pass_filter").unwrap()).unwrap();
+        assert_eq!(taken[0]["size_limit"], 4096);
+        assert_eq!(taken[0]["key_exprs"][0], "recall/*/control");
     }
 }

@@ -20,11 +20,14 @@
 //! its chunks stop coming: zenoh may deliver the token's removal (a declaration) ahead of
 //! transitions still queued at bulk priority, so the last of them can arrive after it.
 
+mod admission;
 mod journal;
 pub mod snapshot;
 
-use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet, VecDeque};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::mpsc::channel;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -44,6 +47,7 @@ use zenoh::Wait;
 use zenoh::query::Query;
 use zenoh::sample::SampleKind;
 
+use self::admission::{Admission, Admitted};
 use self::journal::{Entry, Journal};
 use self::snapshot::{Header, Identity, SnapshotWriter};
 use crate::schedule::RateLimiter;
@@ -63,6 +67,9 @@ const GONE_ACTOR_QUIET: Duration = Duration::from_secs(2);
 const STOP_DRAIN: Duration = Duration::from_millis(300);
 /// Events handled before the journal is flushed and the actors acknowledged.
 const EVENTS_PER_ROUND: usize = 256;
+/// Chunks received and not yet read may take this much memory; beyond, chunks that come are
+/// dropped unacknowledged (their actors send them again), so a flood cannot exhaust memory.
+const QUEUED_INSERT_BYTES: usize = 256 << 20;
 /// Slots a snapshot copies per round, about 3 MB of HalfCheetah transitions.
 pub const SNAPSHOT_PIECE_SLOTS: usize = 16_384;
 
@@ -88,9 +95,20 @@ pub fn run(context: &RunContext, id: &str, data: Option<&DataDir>) -> anyhow::Re
         info!("no data directory: a restart of this replay server starts with an empty store");
     }
     let inserts = events.clone();
+    let queued = Arc::new(AtomicUsize::new(0));
+    let (queuing, overflowed) = (queued.clone(), server.overflowed.clone());
     let _inserts = session
         .declare_subscriber(keys.replay_insert())
         .callback(move |sample| {
+            let len = sample.payload().len();
+            if queuing.fetch_add(len, Ordering::SeqCst) + len > QUEUED_INSERT_BYTES {
+                queuing.fetch_sub(len, Ordering::SeqCst);
+                let dropped = overflowed.fetch_add(1, Ordering::Relaxed) + 1;
+                if dropped.is_power_of_two() {
+                    warn!(dropped, "more chunks came than the replay server can read: dropping them unacknowledged");
+                }
+                return;
+            }
             let _ = inserts.send(Event::Insert(sample.payload().to_bytes().into_owned()));
         })
         .wait()
@@ -130,7 +148,10 @@ pub fn run(context: &RunContext, id: &str, data: Option<&DataDir>) -> anyhow::Re
             }
             let now = Instant::now();
             match event {
-                Event::Insert(bytes) => server.receive(bytes, now)?,
+                Event::Insert(bytes) => {
+                    queued.fetch_sub(bytes.len(), Ordering::SeqCst);
+                    server.receive(bytes, now)?
+                }
                 Event::ActorGone(actor) => server.actor_gone(&actor, now),
                 Event::ActorBack(actor) => server.actor_back(&actor),
                 Event::Sample => {}
@@ -289,10 +310,11 @@ pub struct ReplayServer {
     gone: HashMap<String, GoneActor>,
     /// Actors owed an acknowledgement: their life, and the number below which all is stored.
     unacknowledged: BTreeMap<String, (u64, u64)>,
-    /// Async: chunks that came while the learner was more than the tolerance behind, not
-    /// yet stored nor acknowledged (their actors wait), and their (actor, life, seq).
-    held: VecDeque<(TransitionChunk, Vec<u8>)>,
-    held_ids: HashSet<(String, u64, u64)>,
+    /// Chunks held back, unstored and unacknowledged (their actors wait): the learner is
+    /// more than the tolerance behind, or their actor is past `replay.max_actor_rate`.
+    admission: Admission,
+    /// Chunks dropped on arrival because too many waited to be read, so far.
+    overflowed: Arc<AtomicU64>,
     /// The most batches the learner has said it received.
     learner_drawn: u64,
     /// Actors told to wait, to be told when they may go on.
@@ -369,8 +391,8 @@ impl ReplayServer {
             batch: None,
             gone: HashMap::new(),
             unacknowledged: BTreeMap::new(),
-            held: VecDeque::new(),
-            held_ids: HashSet::new(),
+            admission: Admission::new(config.replay.max_actor_rate as f64),
+            overflowed: Arc::default(),
             learner_drawn: 0,
             told_to_hold: BTreeSet::new(),
             persistence: None,
@@ -471,39 +493,41 @@ impl ReplayServer {
         }
     }
 
-    /// A chunk as it arrived: held while the learner is too far behind, else stored.
+    /// A chunk as it arrived: held while the learner is too far behind or its actor past
+    /// its rate, else stored.
     fn receive(&mut self, bytes: Vec<u8>, now: Instant) -> anyhow::Result<()> {
         let Some(chunk) = self.rejections.decode::<TransitionChunk>(&bytes, "replay/insert") else { return Ok(()) };
         if let Err(error) = check_chunk(&chunk.actor) {
             self.rejections.reject("replay/insert", &format!("actor id: {error}"));
             return Ok(());
         }
-        let inserted = self.store.inserted_total();
-        let hold = !self.replaying
-            && inserted < self.limiter.total_steps()
-            && (!self.held.is_empty() || !self.limiter.may_insert(inserted, self.learner_drawn));
-        if hold {
-            let below = self.state.deliveries.get(&chunk.actor).filter(|d| d.life == chunk.life).map(|d| d.next);
-            self.unacknowledged.insert(chunk.actor.clone(), (chunk.life, below.unwrap_or(chunk.oldest_kept)));
-            if self.held_ids.insert((chunk.actor.clone(), chunk.life, chunk.seq)) {
-                self.held.push_back((chunk, bytes));
-            } else {
-                self.state.duplicates += 1;
-            }
-            return Ok(());
+        if self.replaying {
+            // The journal holds what was admitted before.
+            return self.accept(chunk, bytes, now);
         }
-        self.accept(chunk, bytes, now)
+        let (actor, life, oldest_kept) = (chunk.actor.clone(), chunk.life, chunk.oldest_kept);
+        match self.admission.admit(chunk, bytes, self.ratio_holds(), now) {
+            Admitted::Store(chunk, bytes) => return self.accept(chunk, bytes, now),
+            Admitted::Held => {}
+            Admitted::AlreadyHeld => self.state.duplicates += 1,
+            Admitted::TurnedAway => return Ok(()),
+        }
+        let below = self.state.deliveries.get(&actor).filter(|d| d.life == life).map(|d| d.next);
+        self.unacknowledged.insert(actor, (life, below.unwrap_or(oldest_kept)));
+        Ok(())
     }
 
-    /// Stores the chunks held back, oldest first, as far as the learner's progress allows.
+    /// Async: the learner is more than the tolerance behind the transitions stored.
+    fn ratio_holds(&self) -> bool {
+        let inserted = self.store.inserted_total();
+        inserted < self.limiter.total_steps() && !self.limiter.may_insert(inserted, self.learner_drawn)
+    }
+
+    /// Stores the chunks held back, oldest first, as far as the learner's progress and
+    /// their actors' rates allow.
     fn release_held(&mut self, now: Instant) -> anyhow::Result<()> {
-        while !self.held.is_empty() {
-            let inserted = self.store.inserted_total();
-            if inserted < self.limiter.total_steps() && !self.limiter.may_insert(inserted, self.learner_drawn) {
-                break;
-            }
-            let (chunk, bytes) = self.held.pop_front().expect("checked above");
-            self.held_ids.remove(&(chunk.actor.clone(), chunk.life, chunk.seq));
+        while !self.admission.is_empty() && !self.ratio_holds() {
+            let Some((chunk, bytes)) = self.admission.release(now) else { break };
             self.accept(chunk, bytes, now)?;
         }
         Ok(())
@@ -636,22 +660,22 @@ impl ReplayServer {
     /// Tells every actor with newly stored chunks how far it may forget, once the journal
     /// holds them.
     fn acknowledge(&mut self) -> anyhow::Result<()> {
-        if self.unacknowledged.is_empty() && (self.told_to_hold.is_empty() || !self.held.is_empty()) {
+        // Those told to wait whose chunks are no longer held may go on.
+        let free: Vec<String> = self.told_to_hold.iter().filter(|a| !self.admission.holds(a)).cloned().collect();
+        if self.unacknowledged.is_empty() && free.is_empty() {
             return Ok(());
         }
         if let Some(persistence) = &mut self.persistence {
             persistence.journal.flush()?;
         }
-        let hold = !self.held.is_empty();
-        if !hold {
-            // Those told to wait may go on.
-            for actor in std::mem::take(&mut self.told_to_hold) {
-                if let Some(delivery) = self.state.deliveries.get(&actor) {
-                    self.unacknowledged.entry(actor).or_insert((delivery.life, delivery.next));
-                }
+        for actor in free {
+            self.told_to_hold.remove(&actor);
+            if let Some(delivery) = self.state.deliveries.get(&actor) {
+                self.unacknowledged.entry(actor).or_insert((delivery.life, delivery.next));
             }
         }
         for (actor, (life, below)) in std::mem::take(&mut self.unacknowledged) {
+            let hold = self.admission.holds(&actor);
             let ack = InsertAck { life, below, budget_stored: self.state.epoch.closed, hold };
             if let Err(error) = self.context.put(&self.context.keys.replay_ack(&actor), &ack) {
                 warn!(actor, %error, "could not acknowledge chunks");
@@ -802,7 +826,9 @@ impl ReplayServer {
             over_budget: state.over_budget,
             snapshots: self.persistence.as_ref().map_or(0, |p| p.written),
             samples_per_insert: self.limiter.measured_ratio(inserted, self.learner_drawn),
-            held: self.held.len() as u64,
+            held: self.admission.len() as u64,
+            rate_held: self.admission.rate_held,
+            turned_away: self.admission.turned_away + self.overflowed.load(Ordering::Relaxed),
         });
         self.reported = (inserted, sampled);
     }
@@ -1178,15 +1204,23 @@ mod tests {
             server.receive(numbered(seq), now).unwrap();
         }
         assert_eq!(server.store.inserted_total(), 200, "at 200 stored the learner owes 10, more than 0 + 5");
-        assert_eq!((server.held.len(), server.unacknowledged["actor1"]), (2, (1, 2)), "held, and not acknowledged");
+        assert_eq!(
+            (server.admission.len(), server.unacknowledged["actor1"]),
+            (2, (1, 2)),
+            "held, and not acknowledged"
+        );
         server.receive(numbered(2), now).unwrap();
-        assert_eq!((server.held.len(), server.state.duplicates), (2, 1), "a held chunk sent again is held once");
+        assert_eq!((server.admission.len(), server.state.duplicates), (2, 1), "a held chunk sent again is held once");
         server.sample(&SampleRequest { batch_size: 10, history_length: 0, drawn: 5 });
         server.release_held(now).unwrap();
-        assert_eq!((server.store.inserted_total(), server.held.len()), (300, 1), "owed 10, drawn 5: one more chunk");
+        assert_eq!(
+            (server.store.inserted_total(), server.admission.len()),
+            (300, 1),
+            "owed 10, drawn 5: one more chunk"
+        );
         server.sample(&SampleRequest { batch_size: 10, history_length: 0, drawn: 15 });
         server.release_held(now).unwrap();
-        assert_eq!((server.store.inserted_total(), server.held.len()), (400, 0));
+        assert_eq!((server.store.inserted_total(), server.admission.len()), (400, 0));
         assert_eq!(server.unacknowledged["actor1"], (1, 4));
     }
 
@@ -1254,6 +1288,31 @@ mod tests {
         }
         server.snapshot_on_stop().unwrap();
         server
+    }
+
+    /// Chunk `seq` of `actor` (life 1): 20 transitions of episode 0.
+    fn of(actor: &str, seq: u64) -> Vec<u8> {
+        let mut chunk = chunk(actor, 0, 20);
+        (chunk.life, chunk.seq) = (1, seq);
+        encode(&chunk)
+    }
+
+    #[test]
+    fn an_actor_past_its_rate_waits_while_another_goes_on() {
+        let mut server = server_with("async", "replay-test", &[NO_LEARNER, "replay.max_actor_rate=100"]);
+        let now = Instant::now();
+        for seq in 0..10 {
+            server.receive(of("flood", seq), now).unwrap();
+        }
+        server.receive(of("calm", 0), now).unwrap();
+        let stored = |server: &ReplayServer, actor: &str| server.state.stored_by_actor.get(actor).copied();
+        assert_eq!(stored(&server, "flood"), Some(100), "a second's worth, then it waits");
+        assert_eq!(stored(&server, "calm"), Some(20), "the other actor is not held behind it");
+        assert!(server.admission.holds("flood") && !server.admission.holds("calm"));
+        server.release_held(now + Duration::from_millis(500)).unwrap();
+        assert_eq!(stored(&server, "flood"), Some(140), "half a second later, half a second's worth more");
+        server.release_held(now + Duration::from_secs(3)).unwrap();
+        assert_eq!((stored(&server, "flood"), server.admission.len()), (Some(200), 0));
     }
 
     #[test]

@@ -88,9 +88,17 @@ pub enum MetricBody {
         /// `update_after`, the ratio the rate limiter holds (0 before any).
         #[serde(default)]
         samples_per_insert: f64,
-        /// Chunks held back (unstored, their actors waiting) until the learner catches up.
+        /// Chunks held back (unstored, their actors waiting) until the learner catches up
+        /// or their actor's rate allows.
         #[serde(default)]
         held: u64,
+        /// Chunks held because their actor sent faster than `replay.max_actor_rate`, so far.
+        #[serde(default)]
+        rate_held: u64,
+        /// Chunks dropped unacknowledged because too many waited (their actors send them
+        /// again), so far.
+        #[serde(default)]
+        turned_away: u64,
     },
     /// Replay server: the run's step count passed the end of an epoch. Carries the
     /// training episodes that ended in it; evaluators test `params_version`.

@@ -912,6 +912,8 @@ fn metric_bodies() -> Vec<(&'static str, MetricBody)> {
                 snapshots: 1,
                 samples_per_insert: 0.5,
                 held: 2,
+                rate_held: 4,
+                turned_away: 1,
             },
         ),
         (
@@ -1012,6 +1014,7 @@ fn metric_json_uses_the_documented_field_names() {
             "insert_rate",
             "inserted",
             "over_budget",
+            "rate_held",
             "rejected",
             "sample_rate",
             "sampled",
@@ -1019,6 +1022,7 @@ fn metric_json_uses_the_documented_field_names() {
             "size",
             "snapshots",
             "stored_by_actor",
+            "turned_away",
         ],
         &[
             "env_steps",

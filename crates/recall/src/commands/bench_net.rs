@@ -306,6 +306,7 @@ fn replay_case(seconds: f64, actors: usize, with_data: bool) -> anyhow::Result<(
         "replay.samples_per_insert=1000",
         "replay.snapshot_every_secs=0",
         "replay.snapshot_every_inserts=0",
+        "replay.max_actor_rate=0",
         "algo.history_length=5",
     ];
     let mut args: Vec<String> = ["replay", "--run", run, "--listen", &endpoint].map(String::from).into();

@@ -48,6 +48,9 @@ pub fn router(args: &RouterArgs) -> anyhow::Result<()> {
         ),
         None => {}
     }
+    config
+        .insert_json5("low_pass_filter", &access::size_limits().to_string())
+        .map_err(|e| anyhow::anyhow!("the size limits: {e}"))?;
     let session = zenoh::open(config).wait().map_err(|e| anyhow::anyhow!("starting the router: {e}"))?;
     let stop = StopSignal::default();
     shutdown::on_stop_signal(stop.clone());
