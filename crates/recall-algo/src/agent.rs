@@ -15,10 +15,10 @@ use std::time::Instant;
 use rand_chacha::ChaCha8Rng;
 use recall_config::{Algorithm, RunConfig};
 use recall_env::ActionBounds;
-use recall_nn::{Checkpoint, NetSpec, actor_snapshot};
+use recall_nn::{Checkpoint, actor_snapshot};
 use recall_replay::Batch;
 
-use crate::networks::{Stream, seeded};
+use crate::networks::{Stream, net_spec, seeded};
 use crate::optim::PhaseTimes;
 use crate::policy::{Policy, PolicyNet, action_scale};
 use crate::sac::Sac;
@@ -60,7 +60,7 @@ impl Agent {
     /// A fresh agent for a task with the given sizes; every initial parameter and every
     /// update-time noise draw derives from `config.seed`.
     pub fn new(config: &RunConfig, obs_dim: usize, act_dim: usize, bounds: &ActionBounds) -> Result<Agent, AlgoError> {
-        let spec = NetSpec::from_config(&config.algo, &config.network, obs_dim, act_dim);
+        let spec = net_spec(&config.algo, &config.network, obs_dim, act_dim);
         let scale = action_scale(bounds, act_dim)?;
         let (learner, net) = match config.algo.name {
             Algorithm::Sac => {

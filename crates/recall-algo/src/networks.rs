@@ -10,11 +10,37 @@ use candle_core::{Device, Tensor};
 use candle_nn::VarBuilder;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use recall_config::{AlgoConfig, Algorithm, MemoryCell, NetworkConfig};
 use recall_nn::kernels::with_host;
-use recall_nn::{NetSpec, Observation, ObservationRows, Params, SeededInit};
+use recall_nn::{Body, NetSpec, Observation, ObservationRows, Params, RecurrentSpec, SeededInit};
 use recall_replay::Batch;
 
 use crate::AlgoError;
+
+/// The networks `algo` trains, for a task with the given sizes.
+pub(crate) fn net_spec(algo: &AlgoConfig, network: &NetworkConfig, obs_dim: usize, act_dim: usize) -> NetSpec {
+    let body = match algo.name {
+        Algorithm::LstmTd3 => Body::Recurrent(RecurrentSpec {
+            past_actions: algo.past_actions,
+            current_feature: algo.current_feature,
+            memory_pre: network.memory_pre.clone(),
+            cell: match network.memory_cell {
+                MemoryCell::Lstm => recall_nn::MemoryCell::Lstm,
+                MemoryCell::Gru => recall_nn::MemoryCell::Gru,
+            },
+            memory_size: network.memory_size,
+            current: network.current.clone(),
+            integrate: network.integrate.clone(),
+        }),
+        Algorithm::Td3 | Algorithm::Sac => Body::Mlp { hidden: network.mlp.clone() },
+        Algorithm::Td3Ow => Body::Window {
+            hidden: network.mlp.clone(),
+            history_length: algo.history_length,
+            past_actions: algo.past_actions,
+        },
+    };
+    NetSpec { obs_dim, act_dim, body }
+}
 
 /// A network that learns.
 pub(crate) struct Trained<N> {

@@ -14,6 +14,7 @@ use recall_nn::kernels::with_host;
 use recall_nn::{ActionScale, Actor, GaussianActor, NetSpec, Observation, ObservationRows, snapshot_builder};
 
 use crate::AlgoError;
+use crate::networks::net_spec;
 use crate::sac::normal_draws;
 
 /// An acting-only policy.
@@ -44,7 +45,7 @@ impl Policy {
         bounds: &ActionBounds,
         snapshot: &[u8],
     ) -> Result<Self, AlgoError> {
-        let spec = NetSpec::from_config(&config.algo, &config.network, obs_dim, act_dim);
+        let spec = net_spec(&config.algo, &config.network, obs_dim, act_dim);
         let scale = action_scale(bounds, act_dim)?;
         let vb = snapshot_builder(snapshot)?.pp("actor");
         let net = match config.algo.name {

@@ -71,7 +71,7 @@ impl Td3 {
         seed: u64,
         threads: usize,
     ) -> Result<Self, AlgoError> {
-        let critic_spec = Some(spec.for_critics(algo)).filter(|critics| *critics != spec);
+        let critic_spec = Some(spec.for_critics(algo.critics_see_past_actions())).filter(|critics| *critics != spec);
         let build_actor = |vb: VarBuilder| Actor::new(&spec, scale.clone(), vb);
         let build_critic = |vb: VarBuilder| Critic::new(critic_spec.as_ref().unwrap_or(&spec), vb);
         let actor = Trained::new(seed, Stream::Actor, "actor", build_actor)?;

@@ -58,7 +58,7 @@ pub use checkpoint::{Checkpoint, actor_snapshot, snapshot_builder};
 pub use critic::{Critic, Valued};
 pub use init::{Params, SeededInit};
 pub use input::{Observation, ObservationRows};
-pub use spec::{Body, NetSpec, RecurrentSpec};
+pub use spec::{Body, MemoryCell, NetSpec, RecurrentSpec};
 
 /// What can go wrong building, feeding or saving a network.
 #[derive(Debug, thiserror::Error)]

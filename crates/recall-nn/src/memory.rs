@@ -14,9 +14,9 @@
 //! | input projection | `[T·B, G·H]` |
 //! | memory | `[B, H]` |
 
+use crate::spec::MemoryCell;
 use candle_core::{Module, Result, Tensor};
 use candle_nn::{Init, VarBuilder};
-use recall_config::MemoryCell;
 
 use crate::input::HistorySteps;
 use crate::kernels::{Activation, linear};
@@ -76,10 +76,10 @@ mod tests {
 
     use std::sync::Arc;
 
+    use crate::spec::MemoryCell;
     use candle_core::{Device, Tensor, Var};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
-    use recall_config::MemoryCell;
 
     use super::memory;
     use crate::init::SeededInit;

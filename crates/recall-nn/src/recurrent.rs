@@ -24,8 +24,8 @@
 
 use std::sync::{Arc, Mutex};
 
+use crate::spec::MemoryCell;
 use candle_core::{CpuStorage, CustomOp3, Device, Layout, Result, Shape, Tensor, bail};
-use recall_config::MemoryCell;
 
 use crate::kernels::{column_sums, contiguous_f32, matmul, sigmoid_in_place, tanh_in_place, with_host, with_storage};
 

@@ -1,9 +1,7 @@
-//! What a network is built from: the observation and action sizes and the architecture the
-//! run configuration asks for. One [`NetSpec`] describes the actor and the critics alike;
-//! each adds its own output. The one difference the configuration can make between them is
-//! the past actions in an LSTM-TD3 critic's history ([`NetSpec::for_critics`]).
-
-use recall_config::{AlgoConfig, Algorithm, MemoryCell, NetworkConfig};
+//! What a network is built from: the observation and action sizes and the architecture.
+//! One [`NetSpec`] describes the actor and the critics alike; each adds its own output. The
+//! one difference allowed between them is the past actions in an LSTM-TD3 critic's history
+//! ([`NetSpec::for_critics`]). `recall-algo` makes a spec from the run configuration.
 
 /// Sizes and architecture shared by an algorithm's actor and critics.
 #[derive(Debug, Clone, PartialEq)]
@@ -27,6 +25,13 @@ pub enum Body {
     Recurrent(RecurrentSpec),
 }
 
+/// The recurrent cell of memory extraction.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MemoryCell {
+    Lstm,
+    Gru,
+}
+
 /// The recurrent actor-critic of LSTM-TD3 and its ablations.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RecurrentSpec {
@@ -46,34 +51,11 @@ pub struct RecurrentSpec {
 }
 
 impl NetSpec {
-    /// The networks `algo` trains, for a task with the given sizes.
-    pub fn from_config(algo: &AlgoConfig, network: &NetworkConfig, obs_dim: usize, act_dim: usize) -> Self {
-        let body = match algo.name {
-            Algorithm::LstmTd3 => Body::Recurrent(RecurrentSpec {
-                past_actions: algo.past_actions,
-                current_feature: algo.current_feature,
-                memory_pre: network.memory_pre.clone(),
-                cell: network.memory_cell,
-                memory_size: network.memory_size,
-                current: network.current.clone(),
-                integrate: network.integrate.clone(),
-            }),
-            Algorithm::Td3 | Algorithm::Sac => Body::Mlp { hidden: network.mlp.clone() },
-            Algorithm::Td3Ow => Body::Window {
-                hidden: network.mlp.clone(),
-                history_length: algo.history_length,
-                past_actions: algo.past_actions,
-            },
-        };
-        Self { obs_dim, act_dim, body }
-    }
-
-    /// The critics' spec: this one, with the critics' own past-actions switch
-    /// (`algo.critic_past_actions`) for LSTM-TD3.
-    pub fn for_critics(&self, algo: &AlgoConfig) -> Self {
+    /// The critics' spec: this one, with past actions in a recurrent critic's history or not.
+    pub fn for_critics(&self, past_actions: bool) -> Self {
         let mut critics = self.clone();
         if let Body::Recurrent(r) = &mut critics.body {
-            r.past_actions = algo.critics_see_past_actions();
+            r.past_actions = past_actions;
         }
         critics
     }

@@ -1,10 +1,10 @@
 //! Network-level tests: shapes of every variant, length masking, gradient coverage,
 //! determinism, snapshots and checkpoints.
 
+use crate::spec::MemoryCell;
 use candle_core::{Device, Tensor};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use recall_config::MemoryCell;
 
 use crate::{
     ActionScale, Actor, Body, Checkpoint, Critic, GaussianActor, NetSpec, Observation, ObservationRows, Params,

@@ -38,11 +38,11 @@ use tracing::{info, warn};
 use zenoh::Wait;
 use zenoh::liveliness::LivelinessToken;
 
+use crate::context::{MetricsOut, Rejections, Role, RunContext, zenoh_error};
 use crate::outbox::Outbox;
 use crate::params::ParamsFeed;
 use crate::remote_env::{RemoteEnv, claim_instance};
 use crate::schedule::RateLimiter;
-use crate::wire::{MetricsOut, Rejections, Role, RunContext, zenoh_error};
 
 /// A lane without an instance asks for one this often.
 const CLAIM_EVERY: Duration = Duration::from_millis(500);

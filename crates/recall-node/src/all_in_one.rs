@@ -14,8 +14,8 @@ use tracing::{error, info};
 use zenoh::Wait;
 
 use crate::connection::{Connection, Mode};
+use crate::context::{Role, RunContext, StopSignal, zenoh_error};
 use crate::recorder::{FirstEpoch, LearnerDone};
-use crate::wire::{Role, RunContext, StopSignal, zenoh_error};
 use crate::{access, actor, env_server, evaluator, learner, recorder, replay};
 
 /// Where the embedded run listens for outside subscribers (none by default).

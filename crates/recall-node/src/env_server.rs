@@ -16,7 +16,7 @@ use zenoh::Wait;
 use zenoh::query::Query;
 use zenoh::sample::SampleKind;
 
-use crate::wire::{MetricsOut, Rejections, Role, RunContext, zenoh_error};
+use crate::context::{MetricsOut, Rejections, Role, RunContext, zenoh_error};
 
 /// A claim with no command for this long is taken back (an actor that took another
 /// server's offer, or died before its token was seen).

@@ -21,8 +21,8 @@ use recall_train::seeds::{Seeds, Stream};
 use tracing::info;
 use zenoh::Wait;
 
+use crate::context::{MetricsOut, Rejections, Role, RunContext, zenoh_error};
 use crate::params::ParamsFeed;
-use crate::wire::{MetricsOut, Rejections, Role, RunContext, zenoh_error};
 
 /// Snapshots kept for epochs still to be tested.
 const KEPT_VERSIONS: usize = 64;

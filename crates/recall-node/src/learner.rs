@@ -15,7 +15,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use recall_algo::{Agent, UpdateReport};
+use recall_algo::Agent;
 use recall_config::Schedule;
 use recall_env::build;
 use recall_proto::{BatchMsg, MetricBody, ParamSnapshot, SampleReply, SampleRequest, UpdateMetrics, encode};
@@ -23,8 +23,9 @@ use recall_replay::Batch;
 use tracing::{info, warn};
 use zenoh::Wait;
 
+use crate::context::{MetricsOut, Rejections, Role, RunContext, zenoh_error};
+use crate::convert::{fill_batch, update_metrics};
 use crate::schedule::RateLimiter;
-use crate::wire::{MetricsOut, Rejections, Role, RunContext, zenoh_error};
 
 /// What the prefetching thread hands over.
 enum Fetched {
@@ -317,71 +318,5 @@ fn prefetch(context: &RunContext, rejections: &Rejections, batches: &SyncSender<
             context.wait(Duration::from_millis(100));
         }
         said_waiting = !answered;
-    }
-}
-
-/// Moves a received batch into the learner's buffer, checking it has the learner's sizes.
-fn fill_batch(batch: &mut Batch, m: BatchMsg) -> anyhow::Result<()> {
-    let sizes = (m.batch_size as usize, m.history_length as usize, m.obs_dim as usize, m.act_dim as usize);
-    let expected = (batch.batch_size, batch.history_length, batch.obs_dim, batch.act_dim);
-    anyhow::ensure!(
-        sizes == expected,
-        "the replay server sent a batch of sizes {sizes:?}, the learner needs {expected:?}"
-    );
-    batch.obs = m.obs;
-    batch.act = m.act;
-    batch.rew = m.rew;
-    batch.next_obs = m.next_obs;
-    batch.terminated = m.terminated;
-    batch.hist_obs = m.hist_obs;
-    batch.hist_act = m.hist_act;
-    batch.hist_len = m.hist_len;
-    batch.next_hist_obs = m.next_hist_obs;
-    batch.next_hist_act = m.next_hist_act;
-    batch.next_hist_len = m.next_hist_len;
-    Ok(())
-}
-
-/// An update report as the metrics carry it (zeros for a skipped update, which JSON could
-/// not carry as NaN).
-pub fn update_metrics(r: &UpdateReport) -> UpdateMetrics {
-    if r.skipped_non_finite {
-        return UpdateMetrics { skipped_non_finite: true, ..UpdateMetrics::default() };
-    }
-    UpdateMetrics {
-        loss_q: r.loss_q,
-        loss_pi: r.loss_pi,
-        q1: r.q1,
-        q2: r.q2,
-        act_memory: r.act_memory,
-        q1_memory: r.q1_memory,
-        q2_memory: r.q2_memory,
-        act_memory_range: r.act_memory_range,
-        q1_memory_range: r.q1_memory_range,
-        q2_memory_range: r.q2_memory_range,
-        act_saturation: r.act_saturation,
-        entropy: r.entropy,
-        alpha: r.alpha,
-        skipped_non_finite: false,
-    }
-}
-
-/// The inverse of [`update_metrics`], for the recorder.
-pub fn update_report(m: &UpdateMetrics) -> UpdateReport {
-    UpdateReport {
-        loss_q: m.loss_q,
-        loss_pi: m.loss_pi,
-        q1: m.q1,
-        q2: m.q2,
-        act_memory: m.act_memory,
-        q1_memory: m.q1_memory,
-        q2_memory: m.q2_memory,
-        act_memory_range: m.act_memory_range,
-        q1_memory_range: m.q1_memory_range,
-        q2_memory_range: m.q2_memory_range,
-        act_saturation: m.act_saturation,
-        entropy: m.entropy,
-        alpha: m.alpha,
-        skipped_non_finite: m.skipped_non_finite,
     }
 }

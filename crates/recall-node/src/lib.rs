@@ -2,7 +2,9 @@
 //!
 //! - [`connection`]: the connection flags every role shares, turned into a Zenoh config;
 //! - [`access`]: what each role's user may do on a secured router;
-//! - [`wire`]: publishing and decoding messages, rejection counters, metrics, stopping;
+//! - [`context`]: a role's run context (session, keys, config), publishing and decoding
+//!   messages, rejection counters, metrics, stopping;
+//! - [`convert`]: between the protocol's batches and update reports and the algorithms';
 //! - [`schedule`]: how many batches the replay server may hand out (sync and async);
 //! - [`env_server`], [`actor`], [`replay`], [`learner`], [`evaluator`]: the roles;
 //! - [`remote_env`]: an env server's instance as an actor claims and steps it;
@@ -20,6 +22,8 @@ pub mod access;
 pub mod actor;
 pub mod all_in_one;
 pub mod connection;
+pub mod context;
+pub mod convert;
 pub mod env_server;
 pub mod evaluator;
 pub mod learner;
@@ -29,7 +33,6 @@ pub mod recorder;
 pub mod remote_env;
 pub mod replay;
 pub mod schedule;
-pub mod wire;
 
 pub use connection::{Connection, Mode};
-pub use wire::{Role, RunContext, StopSignal};
+pub use context::{Role, RunContext, StopSignal};

@@ -21,7 +21,7 @@ use tracing::{info, warn};
 use zenoh::Wait;
 use zenoh::pubsub::Subscriber;
 
-use crate::wire::{Rejections, RunContext, zenoh_error};
+use crate::context::{Rejections, RunContext, zenoh_error};
 
 /// With chunks waiting, an acknowledgement silence this long sends them all again.
 const RESEND_AFTER: Duration = Duration::from_secs(2);
@@ -192,7 +192,7 @@ mod tests {
 
     use super::*;
     use crate::connection::{Connection, Mode};
-    use crate::wire::StopSignal;
+    use crate::context::StopSignal;
 
     /// Acknowledgements every 50 ms for `duration`, all saying `below` and `hold`.
     fn acknowledged(outbox: &mut Outbox, context: &RunContext, below: u64, hold: bool, duration: Duration) {

@@ -12,7 +12,7 @@ use tracing::debug;
 use zenoh::Wait;
 use zenoh::pubsub::Subscriber;
 
-use crate::wire::{Rejections, RunContext, zenoh_error};
+use crate::context::{Rejections, RunContext, zenoh_error};
 
 pub struct ParamsFeed {
     inbox: Receiver<(Vec<u8>, Option<SystemTime>)>,

@@ -23,8 +23,8 @@ use tracing::warn;
 use zenoh::Wait;
 use zenoh::pubsub::Subscriber;
 
-use crate::learner::update_report;
-use crate::wire::{MetricsOut, Rejections, Role, RunContext, zenoh_error};
+use crate::context::{MetricsOut, Rejections, Role, RunContext, zenoh_error};
+use crate::convert::update_report;
 
 /// How long the recorder waits for a test once the learner has finished (and since the last
 /// test, so an evaluator still working through earlier epochs is not cut short).
@@ -260,7 +260,7 @@ mod tests {
 
     use super::*;
     use crate::connection::{Connection, Mode};
-    use crate::wire::StopSignal;
+    use crate::context::StopSignal;
 
     fn context(run: &str) -> RunContext {
         let session = Connection::embedded(Vec::new()).open(Mode::Peer).unwrap();

@@ -12,7 +12,7 @@ use recall_proto::{ClaimReply, ClaimRequest, EnvCommand, EnvReply, StepCommand, 
 use zenoh::Wait;
 use zenoh::pubsub::Subscriber;
 
-use crate::wire::{Rejections, RunContext, zenoh_error};
+use crate::context::{Rejections, RunContext, zenoh_error};
 
 /// Asks every env server for an instance; takes the first offer and gives back the rest.
 pub fn claim_instance(

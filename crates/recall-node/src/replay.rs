@@ -36,9 +36,7 @@ use anyhow::Context;
 use rand_chacha::ChaCha8Rng;
 use recall_config::Schedule;
 use recall_env::build;
-use recall_proto::{
-    BatchMsg, InsertAck, Keys, MetricBody, SampleReply, SampleRequest, TransitionChunk, check_chunk, encode,
-};
+use recall_proto::{InsertAck, Keys, MetricBody, SampleReply, SampleRequest, TransitionChunk, check_chunk, encode};
 use recall_replay::{Batch, EpisodeStore, SlotCopier, Transition};
 use recall_train::seeds::{Seeds, Stream};
 use serde::{Deserialize, Serialize};
@@ -50,8 +48,9 @@ use zenoh::sample::SampleKind;
 use self::admission::{Admission, Admitted};
 use self::journal::{Entry, Journal};
 use self::snapshot::{Header, Identity, SnapshotWriter};
+use crate::context::{MetricsOut, Rejections, Role, RunContext, zenoh_error};
+use crate::convert::batch_message;
 use crate::schedule::RateLimiter;
-use crate::wire::{MetricsOut, Rejections, Role, RunContext, zenoh_error};
 
 enum Event {
     Insert(Vec<u8>),
@@ -990,28 +989,6 @@ fn move_aside(dir: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A filled batch as the protocol carries it.
-pub fn batch_message(batch: &Batch, inserted: u64) -> BatchMsg {
-    BatchMsg {
-        inserted,
-        batch_size: batch.batch_size as u32,
-        history_length: batch.history_length as u32,
-        obs_dim: batch.obs_dim as u32,
-        act_dim: batch.act_dim as u32,
-        obs: batch.obs.clone(),
-        act: batch.act.clone(),
-        rew: batch.rew.clone(),
-        next_obs: batch.next_obs.clone(),
-        terminated: batch.terminated.clone(),
-        hist_obs: batch.hist_obs.clone(),
-        hist_act: batch.hist_act.clone(),
-        hist_len: batch.hist_len.clone(),
-        next_hist_obs: batch.next_hist_obs.clone(),
-        next_hist_act: batch.next_hist_act.clone(),
-        next_hist_len: batch.next_hist_len.clone(),
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use recall_config::RunConfig;
@@ -1019,7 +996,7 @@ mod tests {
 
     use super::*;
     use crate::connection::{Connection, Mode};
-    use crate::wire::StopSignal;
+    use crate::context::StopSignal;
 
     /// A replay server of a Pendulum run of 1000 steps that owes batches after the first
     /// 100: under async 0.1 per transition (90 in all) with a tolerance of 5, under sync

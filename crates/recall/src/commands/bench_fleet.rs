@@ -22,9 +22,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use recall_algo::Agent;
 use recall_env::build;
+use recall_node::context::Rejections;
 use recall_node::outbox::Outbox;
 use recall_node::remote_env::claim_instance;
-use recall_node::wire::Rejections;
 use recall_node::{Connection, Mode, Role, RunContext, StopSignal};
 use recall_proto::{
     EnvCommand, EpisodeSummary, Metric, MetricBody, ParamSnapshot, StepCommand, TransitionChunk, decode, encode,

@@ -27,8 +27,8 @@ use recall_algo::{Agent, Policy};
 use recall_config::RunConfig;
 use recall_env::{Env, build};
 use recall_node::all_in_one::{Embedded, train, wait_until_alive};
+use recall_node::context::Rejections;
 use recall_node::remote_env::{RemoteEnv, claim_instance};
-use recall_node::wire::Rejections;
 use recall_node::{Connection, Mode, Role, RunContext, StopSignal};
 use recall_proto::{
     EnvCommand, InsertAck, Metric, MetricBody, ParamSnapshot, SampleReply, SampleRequest, StepCommand, TransitionChunk,

@@ -1,4 +1,4 @@
-//! What every role needs to speak the protocol: the run's context, sending messages,
+//! What every role works in: the run's context (session, keys, config), sending messages,
 //! decoding them with rejections counted (a malformed message is logged and dropped,
 //! never fatal), publishing metrics, and the stop signal.
 
