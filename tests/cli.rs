@@ -269,3 +269,63 @@ fn bench_scaling_measures_a_run_and_draws_it() {
         assert!(dir.path().join(format!("scaling.{extension}")).exists(), "{extension}");
     }
 }
+
+/// docs/architecture.md's crate table names every workspace crate, and for each exactly
+/// the workspace crates it depends on, as `cargo metadata` says.
+#[test]
+fn the_crate_table_says_what_each_crate_depends_on() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let output = Command::new(cargo)
+        .args(["metadata", "--format-version", "1", "--no-deps", "--offline"])
+        .current_dir(&root)
+        .output()
+        .unwrap();
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let metadata: Value = serde_json::from_slice(&output.stdout).unwrap();
+    let mut actual = std::collections::BTreeMap::new();
+    for package in metadata["packages"].as_array().unwrap() {
+        let name = package["name"].as_str().unwrap();
+        if !name.starts_with("recall") {
+            continue;
+        }
+        let deps: std::collections::BTreeSet<String> = package["dependencies"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|d| d["kind"].is_null() && d["name"].as_str().unwrap().starts_with("recall"))
+            .map(|d| d["name"].as_str().unwrap().to_string())
+            .collect();
+        actual.insert(name.to_string(), deps);
+    }
+    let doc = std::fs::read_to_string(root.join("docs/architecture.md")).unwrap();
+    let mut documented = std::collections::BTreeMap::new();
+    for line in doc.lines().filter(|l| l.starts_with("| `crates/")) {
+        let cells: Vec<&str> = line.split(" | ").collect();
+        let name = cells[0].trim_start_matches("| `crates/").trim_end_matches('`').to_string();
+        let deps: std::collections::BTreeSet<String> = cells[cells.len() - 1]
+            .split(|c: char| !(c.is_ascii_alphanumeric() || c == '-'))
+            .filter(|word| word.starts_with("recall-"))
+            .map(String::from)
+            .collect();
+        documented.insert(name, deps);
+    }
+    assert_eq!(documented, actual, "docs/architecture.md's crate table against cargo metadata");
+}
+
+/// docs/cli.md is every command's help as clap prints it now.
+#[test]
+fn docs_cli_is_what_clap_prints() {
+    let dir = tempfile::tempdir().unwrap();
+    let output = recall(&["cli-reference"], dir.path());
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let printed = String::from_utf8(output.stdout).unwrap();
+    let doc = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/cli.md")).unwrap();
+    if let Some((n, (d, p))) = doc.lines().zip(printed.lines()).enumerate().find(|(_, (d, p))| d != p) {
+        panic!(
+            "docs/cli.md line {}: {d:?}, clap prints {p:?}; run `cargo run --release -- cli-reference > docs/cli.md`",
+            n + 1
+        );
+    }
+    assert_eq!(doc, printed, "docs/cli.md: run `cargo run --release -- cli-reference > docs/cli.md`");
+}

@@ -76,6 +76,9 @@ pub enum Command {
         #[command(flatten)]
         connection: Connection,
     },
+    /// Print every command's help as Markdown: the source of docs/cli.md.
+    #[command(hide = true)]
+    CliReference,
 }
 
 #[derive(Debug, clap::Args)]
@@ -504,6 +507,10 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Snapshot { run, connection } => commands::health::request_snapshot(&run, &connection),
         Command::Watch { run, json, connection } => commands::watch::run(&run, &connection, json),
+        Command::CliReference => {
+            print!("{}", commands::cli_reference::markdown());
+            Ok(())
+        }
         Command::Experiment(args) => commands::experiment::run(args),
         Command::Table(args) => commands::table::run(args),
         Command::Plot(args) => commands::plot::run(args),

@@ -5,6 +5,7 @@ pub mod bench_fleet;
 pub mod bench_net;
 pub mod bench_scaling;
 pub mod bench_snapshot;
+pub mod cli_reference;
 pub mod env;
 pub mod eval;
 pub mod experiment;
