@@ -70,47 +70,38 @@ pub fn run(context: &RunContext, id: &str) -> anyhow::Result<()> {
     let mut runner = EpisodeRunner::new(env, config.algo.history_length_used(), config.train.max_episode_steps);
     let seeds = Seeds::new(config.seed);
     let metrics = MetricsOut::new(context, Role::Evaluator, id);
-    let mut versions: BTreeMap<u64, ParamSnapshot> = BTreeMap::new();
-    let mut queue: VecDeque<Due> = VecDeque::new();
+    let mut pending = Pending::default();
     if let Some(latest) = params.request_latest(context) {
-        versions.insert(latest.version, latest);
+        pending.keep(latest);
     }
     info!(id, "evaluator up");
     let mut quiet_until = Instant::now() + WAITING_LOG_EVERY;
     while !context.stop.is_stopped() {
-        for snapshot in params.drain() {
-            versions.insert(snapshot.version, snapshot);
-        }
-        while versions.len() > KEPT_VERSIONS {
-            versions.pop_first();
-        }
-        queue.extend(inbox.try_iter());
-        let Some(due) = queue.front() else {
-            quiet_until = Instant::now() + WAITING_LOG_EVERY;
+        params.drain().into_iter().for_each(|snapshot| pending.keep(snapshot));
+        pending.queue.extend(inbox.try_iter());
+        let next = pending.next();
+        let Next::Test(snapshot) = next else {
+            // A wait for parameters is logged now and then; nothing to test restarts the clock.
+            let now = Instant::now();
+            if matches!(next, Next::Nothing) || now >= quiet_until {
+                if matches!(next, Next::Waiting) {
+                    pending.log_waiting();
+                }
+                quiet_until = now + WAITING_LOG_EVERY;
+            }
             if let Some(snapshot) = params.next(Duration::from_millis(50)) {
-                versions.insert(snapshot.version, snapshot);
+                pending.keep(snapshot);
             }
             continue;
         };
-        let Some(snapshot) =
-            versions.range(due.params_version..).map(|(_, s)| s).find(|s| s.updates >= due.min_updates)
-        else {
-            if Instant::now() >= quiet_until {
-                quiet_until = Instant::now() + WAITING_LOG_EVERY;
-                log_waiting(due, versions.last_key_value().map(|(_, s)| s));
-            }
-            if let Some(snapshot) = params.next(Duration::from_millis(50)) {
-                versions.insert(snapshot.version, snapshot);
-            }
-            continue;
-        };
+        let snapshot = snapshot.clone();
         let policy =
             match Policy::from_snapshot(config, spec.obs_dim, spec.act_dim, &spec.action_bounds, &snapshot.safetensors)
             {
                 Ok(policy) => policy,
                 Err(error) => {
                     rejections.reject("params/actor", &error);
-                    versions.remove(&snapshot.version.clone());
+                    pending.versions.remove(&snapshot.version);
                     continue;
                 }
             };
@@ -122,7 +113,7 @@ pub fn run(context: &RunContext, id: &str) -> anyhow::Result<()> {
             lengths.push(test.len as u32);
             distances.push(test.distance);
         }
-        let due = queue.pop_front().expect("looked at above");
+        let due = pending.queue.pop_front().expect("looked at above");
         quiet_until = Instant::now() + WAITING_LOG_EVERY;
         info!(epoch = due.epoch, version, mean = returns.iter().sum::<f64>() / returns.len().max(1) as f64, "tested");
         metrics.publish(MetricBody::Test {
@@ -142,6 +133,49 @@ pub fn run(context: &RunContext, id: &str) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The epochs still to test, in order, and the snapshots kept for them.
+#[derive(Default)]
+struct Pending {
+    versions: BTreeMap<u64, ParamSnapshot>,
+    queue: VecDeque<Due>,
+}
+
+/// What the evaluator does next.
+#[derive(Clone, Copy)]
+enum Next<'a> {
+    /// No epoch to test.
+    Nothing,
+    /// The epoch at the head of the queue has no good enough snapshot yet.
+    Waiting,
+    /// Test the head of the queue with this snapshot.
+    Test(&'a ParamSnapshot),
+}
+
+impl Pending {
+    /// Keeps `snapshot`, and at most [`KEPT_VERSIONS`] of the newest.
+    fn keep(&mut self, snapshot: ParamSnapshot) {
+        self.versions.insert(snapshot.version, snapshot);
+        while self.versions.len() > KEPT_VERSIONS {
+            self.versions.pop_first();
+        }
+    }
+
+    /// The parameters the epoch at the head of the queue is tested with: the first
+    /// version at or after the one it ended with that holds the updates it owes.
+    fn next(&self) -> Next<'_> {
+        let Some(due) = self.queue.front() else { return Next::Nothing };
+        let good_enough =
+            self.versions.range(due.params_version..).map(|(_, s)| s).find(|s| s.updates >= due.min_updates);
+        good_enough.map_or(Next::Waiting, Next::Test)
+    }
+
+    fn log_waiting(&self) {
+        if let Some(due) = self.queue.front() {
+            log_waiting(due, self.versions.last_key_value().map(|(_, s)| s));
+        }
+    }
+}
+
 /// Why the epoch at the head of the queue is not tested yet.
 fn log_waiting(due: &Due, newest: Option<&ParamSnapshot>) {
     let (epoch, needed, from) = (due.epoch, due.min_updates, due.params_version);
@@ -152,5 +186,46 @@ fn log_waiting(due: &Due, newest: Option<&ParamSnapshot>) {
             newest.updates, newest.version,
         ),
         None => info!("epoch {epoch}: waiting for the learner's first parameters"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn snapshot(version: u64, updates: u64) -> ParamSnapshot {
+        ParamSnapshot { version, updates, safetensors: Vec::new() }
+    }
+
+    fn due(epoch: u64, params_version: u64, min_updates: u64) -> Due {
+        Due { epoch, env_steps: epoch * 1000, params_version, min_updates, last: false }
+    }
+
+    fn tested_with(pending: &Pending) -> Option<u64> {
+        match pending.next() {
+            Next::Test(snapshot) => Some(snapshot.version),
+            Next::Waiting | Next::Nothing => None,
+        }
+    }
+
+    #[test]
+    fn an_epoch_is_tested_with_the_first_version_since_its_end_that_holds_its_updates() {
+        let mut pending = Pending::default();
+        assert!(matches!(pending.next(), Next::Nothing));
+        pending.queue.push_back(due(1, 3, 500));
+        pending.keep(snapshot(2, 900));
+        pending.keep(snapshot(3, 400));
+        assert!(matches!(pending.next(), Next::Waiting), "version 2 is older than the epoch, 3 has too few updates");
+        pending.keep(snapshot(5, 600));
+        pending.keep(snapshot(4, 550));
+        assert_eq!(tested_with(&pending), Some(4));
+    }
+
+    #[test]
+    fn only_the_newest_snapshots_are_kept() {
+        let mut pending = Pending::default();
+        (0..KEPT_VERSIONS as u64 + 10).for_each(|v| pending.keep(snapshot(v, v)));
+        assert_eq!(pending.versions.len(), KEPT_VERSIONS);
+        assert_eq!(pending.versions.first_key_value().map(|(v, _)| *v), Some(10));
     }
 }

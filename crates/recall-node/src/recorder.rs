@@ -116,22 +116,13 @@ pub fn record(
     let inbox = listening.inbox;
     let rejections = Rejections::default();
     let finished = MetricsOut::new(context, Role::Recorder, "recorder0");
-    let started = Instant::now();
-    let total = context.config.train.total_steps;
-    let mut progress = Progress { total_steps: total, ..Progress::default() };
-    let mut stats: BTreeMap<u64, EpochStats> = BTreeMap::new();
-    let mut closed: BTreeMap<u64, Closed> = BTreeMap::new();
-    let mut tested: BTreeMap<u64, Tested> = BTreeMap::new();
+    let mut rows = Rows::new(context.config.train.total_steps, first, Instant::now());
     let mut records = Vec::new();
-    let mut next = 1u64;
-    let mut waiting_for_first = first == FirstEpoch::NextToEnd;
-    let mut last_test = started;
     while !context.stop.is_stopped() {
         if let Some(learner_done) = done.at() {
-            let waited = learner_done.max(last_test).elapsed();
+            let waited = learner_done.max(rows.last_test).elapsed();
             if waited > done.patience {
-                let epoch = (!waiting_for_first).then_some(next);
-                return Err(gave_up(epoch, closed.get(&next), &progress, waited));
+                return Err(rows.gave_up(waited));
             }
         }
         let Ok(bytes) = inbox.recv_timeout(Duration::from_millis(100)) else { continue };
@@ -147,64 +138,18 @@ pub fn record(
         {
             dir.log(&serde_json::to_value(&metric)?)?;
         }
-        match metric.body {
-            MetricBody::Episode { ret, .. } => {
-                progress.episodes += 1;
-                progress.last_return = Some(ret);
-            }
-            MetricBody::Replay { inserted, .. } => {
-                progress.steps = inserted as usize;
-                progress.steps_per_sec = inserted as f64 / started.elapsed().as_secs_f64();
-            }
-            MetricBody::Learner { updates, updates_per_sec, .. } => {
-                progress.updates = updates;
-                progress.updates_per_sec = updates_per_sec;
-            }
-            MetricBody::Updates { epoch, reports, .. } => {
-                // Reports of an epoch already written count towards the next row.
-                let epoch_stats = stats.entry(epoch.max(next)).or_default();
-                reports.iter().for_each(|r| epoch_stats.update(&update_report(r)));
-            }
-            MetricBody::Epoch { epoch, env_steps, min_updates, train_returns, train_lengths, last, .. } => {
-                if std::mem::take(&mut waiting_for_first) {
-                    next = epoch;
-                }
-                progress.steps = env_steps as usize;
-                closed.insert(epoch, Closed { env_steps, min_updates, train_returns, train_lengths, last });
-            }
-            MetricBody::Test { epoch, updates, returns, lengths, distances, .. } => {
-                last_test = Instant::now();
-                progress.last_test_return = Some(returns.iter().sum::<f64>() / returns.len().max(1) as f64);
-                tested.insert(epoch, Tested { updates, returns, lengths, distances });
-            }
-            MetricBody::Actor { .. } | MetricBody::Env { .. } | MetricBody::Finished { .. } => {}
-        }
-        observer.progress(&progress);
-        while closed.contains_key(&next) && tested.contains_key(&next) {
-            let (end, test) = (closed.remove(&next).expect("checked"), tested.remove(&next).expect("checked"));
-            let mut epoch_stats = stats.remove(&next).unwrap_or_default();
-            for (ret, len) in end.train_returns.iter().zip(&end.train_lengths) {
-                epoch_stats.episode(*ret, *len as usize);
-            }
-            for (i, (ret, len)) in test.returns.iter().zip(&test.lengths).enumerate() {
-                epoch_stats.test_episode(*ret, *len as usize, test.distances.get(i).copied().flatten());
-            }
-            let record = epoch_stats.finish(
-                next as usize,
-                end.env_steps as usize,
-                test.updates,
-                started.elapsed().as_secs_f64(),
-            );
+        let written = rows.take(metric.body, Instant::now());
+        observer.progress(&rows.progress);
+        for row in written {
             if let Some(dir) = run_dir.as_deref_mut() {
-                dir.epoch(&record)?;
+                dir.epoch(&row.record)?;
             }
-            observer.epoch(&record);
-            records.push(record);
-            next += 1;
-            if end.last {
+            observer.epoch(&row.record);
+            records.push(row.record);
+            if let Some(env_steps) = row.last {
                 finished.publish(MetricBody::Finished {
-                    updates: test.updates,
-                    env_steps: end.env_steps,
+                    updates: records.last().map_or(0, |r| r.updates),
+                    env_steps,
                     reason: "the step budget is done".into(),
                     over: true,
                 });
@@ -217,11 +162,112 @@ pub fn record(
     }
     finished.publish(MetricBody::Finished {
         updates: records.last().map_or(0, |r: &EpochRecord| r.updates),
-        env_steps: progress.steps as u64,
+        env_steps: rows.progress.steps as u64,
         reason: "stopped".into(),
         over: false,
     });
     Ok(records)
+}
+
+/// A row of the progress table, ready to write.
+struct Row {
+    record: EpochRecord,
+    /// The run's last row: its step count.
+    last: Option<u64>,
+}
+
+/// The recorder's bookkeeping, apart from Zenoh: the metrics taken in so far, and the rows
+/// they complete.
+struct Rows {
+    progress: Progress,
+    started: Instant,
+    stats: BTreeMap<u64, EpochStats>,
+    closed: BTreeMap<u64, Closed>,
+    tested: BTreeMap<u64, Tested>,
+    /// The epoch of the next row.
+    next: u64,
+    /// A restarted recorder: the first epoch end seen sets `next`.
+    waiting_for_first: bool,
+    last_test: Instant,
+}
+
+impl Rows {
+    fn new(total_steps: usize, first: FirstEpoch, started: Instant) -> Self {
+        Self {
+            progress: Progress { total_steps, ..Progress::default() },
+            started,
+            stats: BTreeMap::new(),
+            closed: BTreeMap::new(),
+            tested: BTreeMap::new(),
+            next: 1,
+            waiting_for_first: first == FirstEpoch::NextToEnd,
+            last_test: started,
+        }
+    }
+
+    /// Takes in one metric; returns the rows it completes, in order.
+    fn take(&mut self, body: MetricBody, now: Instant) -> Vec<Row> {
+        let progress = &mut self.progress;
+        match body {
+            MetricBody::Episode { ret, .. } => {
+                progress.episodes += 1;
+                progress.last_return = Some(ret);
+            }
+            MetricBody::Replay { inserted, .. } => {
+                progress.steps = inserted as usize;
+                progress.steps_per_sec = inserted as f64 / now.duration_since(self.started).as_secs_f64().max(1e-9);
+            }
+            MetricBody::Learner { updates, updates_per_sec, .. } => {
+                progress.updates = updates;
+                progress.updates_per_sec = updates_per_sec;
+            }
+            MetricBody::Updates { epoch, reports, .. } => {
+                // Reports of an epoch already written count towards the next row.
+                let epoch_stats = self.stats.entry(epoch.max(self.next)).or_default();
+                reports.iter().for_each(|r| epoch_stats.update(&update_report(r)));
+            }
+            MetricBody::Epoch { epoch, env_steps, min_updates, train_returns, train_lengths, last, .. } => {
+                if std::mem::take(&mut self.waiting_for_first) {
+                    self.next = epoch;
+                }
+                progress.steps = env_steps as usize;
+                self.closed.insert(epoch, Closed { env_steps, min_updates, train_returns, train_lengths, last });
+            }
+            MetricBody::Test { epoch, updates, returns, lengths, distances, .. } => {
+                self.last_test = now;
+                progress.last_test_return = Some(returns.iter().sum::<f64>() / returns.len().max(1) as f64);
+                self.tested.insert(epoch, Tested { updates, returns, lengths, distances });
+            }
+            MetricBody::Actor { .. } | MetricBody::Env { .. } | MetricBody::Finished { .. } => {}
+        }
+        let mut rows = Vec::new();
+        while self.closed.contains_key(&self.next) && self.tested.contains_key(&self.next) {
+            let next = self.next;
+            let (end, test) =
+                (self.closed.remove(&next).expect("checked"), self.tested.remove(&next).expect("checked"));
+            let mut epoch_stats = self.stats.remove(&next).unwrap_or_default();
+            for (ret, len) in end.train_returns.iter().zip(&end.train_lengths) {
+                epoch_stats.episode(*ret, *len as usize);
+            }
+            for (i, (ret, len)) in test.returns.iter().zip(&test.lengths).enumerate() {
+                epoch_stats.test_episode(*ret, *len as usize, test.distances.get(i).copied().flatten());
+            }
+            let seconds = now.duration_since(self.started).as_secs_f64();
+            let record = epoch_stats.finish(next as usize, end.env_steps as usize, test.updates, seconds);
+            self.next += 1;
+            rows.push(Row { record, last: end.last.then_some(end.env_steps) });
+            if end.last {
+                break;
+            }
+        }
+        rows
+    }
+
+    /// Why the recorder gives up on a finished learner after `waited`.
+    fn gave_up(&self, waited: Duration) -> anyhow::Error {
+        let epoch = (!self.waiting_for_first).then_some(self.next);
+        gave_up(epoch, self.closed.get(&self.next), &self.progress, waited)
+    }
 }
 
 /// What the recorder was still waiting for when it gave up on a finished learner: the
@@ -265,6 +311,58 @@ mod tests {
     fn context(run: &str) -> RunContext {
         let session = Connection::embedded(Vec::new()).open(Mode::Peer).unwrap();
         RunContext::new(session, run, RunConfig::default(), StopSignal::default()).unwrap()
+    }
+
+    fn epoch_end(epoch: u64, env_steps: u64, last: bool) -> MetricBody {
+        MetricBody::Epoch {
+            epoch,
+            env_steps,
+            params_version: 1,
+            min_updates: 0,
+            samples_per_insert: 1.0,
+            train_returns: vec![-100.0 * epoch as f64],
+            train_lengths: vec![200],
+            last,
+        }
+    }
+
+    fn test_of(epoch: u64, updates: u64, ret: f64) -> MetricBody {
+        MetricBody::Test {
+            epoch,
+            env_steps: 0,
+            params_version: 1,
+            updates,
+            returns: vec![ret],
+            lengths: vec![200],
+            distances: vec![None],
+            last: false,
+        }
+    }
+
+    #[test]
+    fn a_row_is_written_once_its_epoch_has_ended_and_been_tested_in_either_order() {
+        let now = Instant::now();
+        let mut rows = Rows::new(3000, FirstEpoch::One, now);
+        assert!(rows.take(test_of(2, 900, -50.0), now).is_empty(), "epoch 2 tested before epoch 1 ended");
+        assert!(rows.take(epoch_end(1, 1000, false), now).is_empty(), "epoch 1 not tested yet");
+        assert!(rows.take(epoch_end(2, 2000, false), now).is_empty(), "rows go in order");
+        let written = rows.take(test_of(1, 400, -80.0), now);
+        let epochs: Vec<(usize, u64)> = written.iter().map(|r| (r.record.epoch, r.record.updates)).collect();
+        assert_eq!(epochs, [(1, 400), (2, 900)], "epoch 1's test releases both rows");
+        assert!(written.iter().all(|r| r.last.is_none()));
+        rows.take(epoch_end(3, 3000, true), now);
+        let last = rows.take(test_of(3, 2000, -20.0), now);
+        assert_eq!(last.iter().map(|r| r.last).collect::<Vec<_>>(), [Some(3000)]);
+    }
+
+    #[test]
+    fn a_restarted_recorder_starts_at_the_first_epoch_that_ends() {
+        let now = Instant::now();
+        let mut rows = Rows::new(9000, FirstEpoch::NextToEnd, now);
+        rows.take(test_of(4, 3000, -10.0), now);
+        let written = rows.take(epoch_end(4, 4000, false), now);
+        assert_eq!(written.iter().map(|r| r.record.epoch).collect::<Vec<_>>(), [4]);
+        assert!(rows.gave_up(Duration::from_secs(1)).to_string().contains("epoch 5"));
     }
 
     #[test]
