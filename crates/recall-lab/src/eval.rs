@@ -20,8 +20,8 @@ use std::str::FromStr;
 use recall_algo::Agent;
 use recall_config::{Algorithm, RunConfig};
 use recall_env::{SensorModel, TaskId, TaskSpec, build};
-use recall_train::EpisodeRunner;
-use recall_train::seeds::{Seeds, Stream};
+use recall_run::EpisodeRunner;
+use recall_run::seeds::{Seeds, Stream};
 use serde::{Deserialize, Serialize};
 
 use crate::runs::find_run_dirs;

@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use recall_config::RunConfig;
-use recall_train::{EpochRecord, Observer, RunDir};
+use recall_run::{EpochRecord, Observer, RunDir};
 use tracing::{error, info};
 use zenoh::Wait;
 

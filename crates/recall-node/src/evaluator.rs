@@ -16,8 +16,8 @@ use std::time::{Duration, Instant};
 use recall_algo::Policy;
 use recall_env::build;
 use recall_proto::{Metric, MetricBody, ParamSnapshot};
-use recall_train::EpisodeRunner;
-use recall_train::seeds::{Seeds, Stream};
+use recall_run::EpisodeRunner;
+use recall_run::seeds::{Seeds, Stream};
 use tracing::info;
 use zenoh::Wait;
 

@@ -17,8 +17,8 @@ use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
 use recall_proto::{Metric, MetricBody};
-use recall_train::stats::{EpochRecord, EpochStats};
-use recall_train::{Observer, Progress, RunDir};
+use recall_run::stats::{EpochRecord, EpochStats};
+use recall_run::{Observer, Progress, RunDir};
 use tracing::warn;
 use zenoh::Wait;
 use zenoh::pubsub::Subscriber;

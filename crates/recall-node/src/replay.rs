@@ -38,7 +38,7 @@ use recall_config::Schedule;
 use recall_env::build;
 use recall_proto::{InsertAck, Keys, MetricBody, SampleReply, SampleRequest, TransitionChunk, check_chunk, encode};
 use recall_replay::{Batch, EpisodeStore, SlotCopier, Transition};
-use recall_train::seeds::{Seeds, Stream};
+use recall_run::seeds::{Seeds, Stream};
 use serde::{Deserialize, Serialize};
 use tracing::{error, info, warn};
 use zenoh::Wait;

@@ -15,12 +15,11 @@ use recall_algo::{Agent, AlgoError};
 use recall_config::RunConfig;
 use recall_env::{EnvError, build};
 use recall_replay::{Batch, EpisodeStore, StoreError, Transition};
+use recall_run::rollout::{Acting, EpisodeRunner, RolloutError};
+use recall_run::seeds::{Seeds, Stream};
+use recall_run::stats::{EpochRecord, EpochStats};
+use recall_run::{Observer, Progress, RunDir};
 use tracing::warn;
-
-use crate::rollout::{Acting, EpisodeRunner, RolloutError};
-use crate::run_dir::RunDir;
-use crate::seeds::{Seeds, Stream};
-use crate::stats::{EpochRecord, EpochStats};
 
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
@@ -56,29 +55,6 @@ impl From<RolloutError> for TrainError {
         }
     }
 }
-
-/// A snapshot of the run for progress displays.
-#[derive(Debug, Clone, Default)]
-pub struct Progress {
-    pub steps: usize,
-    pub total_steps: usize,
-    pub episodes: u64,
-    pub updates: u64,
-    pub last_return: Option<f64>,
-    pub last_test_return: Option<f64>,
-    pub steps_per_sec: f64,
-    pub updates_per_sec: f64,
-}
-
-/// Receives the run's progress; the command line draws a progress bar with it.
-pub trait Observer {
-    /// Called after every episode and every block of updates.
-    fn progress(&mut self, _progress: &Progress) {}
-    fn epoch(&mut self, _record: &EpochRecord) {}
-}
-
-/// No display at all (tests).
-impl Observer for () {}
 
 pub struct Trainer {
     config: RunConfig,

@@ -1,7 +1,8 @@
 //! The same seed and config give the same learning curve; another seed gives another.
 
 use recall_config::RunConfig;
-use recall_train::{EpochRecord, Trainer};
+use recall_run::EpochRecord;
+use recall_train::Trainer;
 
 fn tiny(seed: u64, algo: &str) -> RunConfig {
     let overrides: Vec<String> = [

@@ -7,7 +7,8 @@
 //! test episodes, so these thresholds cannot be met by chance.
 
 use recall_config::RunConfig;
-use recall_train::{EpochRecord, Trainer};
+use recall_run::EpochRecord;
+use recall_train::Trainer;
 
 /// A short Pendulum run: 1 000 random start steps, then one update per step.
 fn config(algo: &str, task: &str, total_steps: usize, overrides: &[&str]) -> RunConfig {

@@ -29,8 +29,8 @@ use recall_node::{Connection, Mode, Role, RunContext, StopSignal};
 use recall_proto::{
     EnvCommand, EpisodeSummary, Metric, MetricBody, ParamSnapshot, StepCommand, TransitionChunk, decode, encode,
 };
-use recall_train::rollout::Acting;
-use recall_train::{EpisodeRunner, StepRecord};
+use recall_run::rollout::Acting;
+use recall_run::{EpisodeRunner, StepRecord};
 use zenoh::Wait;
 
 use super::bench_net::{free_endpoint, quantiles, spawn_logged as spawn, usage};

@@ -34,7 +34,7 @@ use recall_proto::{
     EnvCommand, InsertAck, Metric, MetricBody, ParamSnapshot, SampleReply, SampleRequest, StepCommand, TransitionChunk,
     decode, encode,
 };
-use recall_train::RunDir;
+use recall_run::RunDir;
 use zenoh::Wait;
 use zenoh::qos::CongestionControl;
 

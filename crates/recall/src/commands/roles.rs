@@ -21,7 +21,7 @@ use recall_config::RunConfig;
 use recall_node::access::Identity;
 use recall_node::recorder::{FirstEpoch, LearnerDone};
 use recall_node::{Mode, RunContext, StopSignal, access, actor, env_server, evaluator, learner, recorder, replay};
-use recall_train::RunDir;
+use recall_run::RunDir;
 use tracing::{info, warn};
 use zenoh::Wait;
 

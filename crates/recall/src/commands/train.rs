@@ -10,7 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use recall_config::RunConfig;
 use recall_node::all_in_one::{self, Embedded};
 use recall_node::{Connection, StopSignal};
-use recall_train::{EpochRecord, Observer, Progress, RunDir};
+use recall_run::{EpochRecord, Observer, Progress, RunDir};
 
 use crate::cli::TrainArgs;
 use crate::commands::shutdown;

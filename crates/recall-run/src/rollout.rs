@@ -1,6 +1,6 @@
 //! An episode in progress: the environment, the current observation, the history window
-//! the policy sees, and the episode's return and length. The trainer, and later the
-//! actor and evaluator roles, step through episodes with this one type, so acting sees
+//! the policy sees, and the episode's return and length. The sequential trainer and the
+//! actor and evaluator roles step through episodes with this one type, so acting sees
 //! `h_t^l` exactly as the learner samples it (zero history, length 0, at `t = 0`).
 //!
 //! A step is three parts, which [`EpisodeRunner::step`] runs in turn: choosing the action
