@@ -39,6 +39,7 @@ use zenoh::Wait;
 use zenoh::liveliness::LivelinessToken;
 
 use crate::context::{MetricsOut, Rejections, Role, RunContext, zenoh_error};
+use crate::convert::append_step;
 use crate::outbox::Outbox;
 use crate::params::ParamsFeed;
 use crate::remote_env::{RemoteEnv, claim_instance};
@@ -503,12 +504,7 @@ impl Lane {
             TransitionChunk::empty(&self.id, record.episode, version, record.obs.len(), record.act.len())
         });
         chunk.params_version = version;
-        chunk.obs.extend_from_slice(&record.obs);
-        chunk.act.extend_from_slice(&record.act);
-        chunk.reward.push(record.reward as f32);
-        chunk.next_obs.extend_from_slice(&record.next_obs);
-        chunk.terminated.push(record.terminated);
-        chunk.truncated.push(record.truncated);
+        append_step(chunk, record);
     }
 
     /// Sends what the episode has and marks its last stored transition truncated.

@@ -1,10 +1,21 @@
-//! Between the protocol's messages and the types the algorithms work with: batches and
-//! update reports. Here rather than beside either type, so `recall-proto` stays free of
+//! Between the protocol's messages and the types the algorithms work with: transitions,
+//! batches and update reports. Here rather than beside either type, so `recall-proto` stays free of
 //! the algorithm crates and they stay free of the wire.
 
 use recall_algo::UpdateReport;
-use recall_proto::{BatchMsg, UpdateMetrics};
+use recall_proto::{BatchMsg, TransitionChunk, UpdateMetrics};
 use recall_replay::Batch;
+use recall_run::StepRecord;
+
+/// Appends one stored step to a chunk of its episode.
+pub fn append_step(chunk: &mut TransitionChunk, record: &StepRecord) {
+    chunk.obs.extend_from_slice(&record.obs);
+    chunk.act.extend_from_slice(&record.act);
+    chunk.reward.push(record.reward as f32);
+    chunk.next_obs.extend_from_slice(&record.next_obs);
+    chunk.terminated.push(record.terminated);
+    chunk.truncated.push(record.truncated);
+}
 
 /// A filled batch as the protocol carries it.
 pub fn batch_message(batch: &Batch, inserted: u64) -> BatchMsg {

@@ -8,7 +8,10 @@ use std::path::{Path, PathBuf};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::{Drawn, Figure, Header, colour, distinct, font, light_lines, save, steps_label, value_label, value_range};
+use super::{
+    Drawn, Figure, Header, colour, distinct, font, light_lines, panel_chart, save, steps_label, value_label,
+    value_range,
+};
 use crate::LabError;
 use crate::curves::Curve;
 use crate::runs::STEPS;
@@ -93,12 +96,7 @@ impl Figure for LearningCurves<'_> {
             false,
         );
         let y_span = y.end - y.start;
-        let mut chart = ChartBuilder::on(area)
-            .caption(task, font(18))
-            .margin(12)
-            .x_label_area_size(44)
-            .y_label_area_size(70)
-            .build_cartesian_2d(0.0..last_step, y)?;
+        let mut chart = panel_chart(area, task, 0.0..last_step, y)?;
         chart
             .configure_mesh()
             .x_desc(format!("environment steps ({STEPS})"))

@@ -13,7 +13,9 @@ use plotters::coord::Shift;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
-use super::{Drawn, Figure, Header, Ticks, colour, distinct, font, light_lines, save, value_label, value_range};
+use super::{
+    Drawn, Figure, Header, Ticks, colour, distinct, font, light_lines, panel_chart, save, value_label, value_range,
+};
 use crate::LabError;
 use crate::eval::EvalSummary;
 use crate::runs::task_version_order;
@@ -101,12 +103,7 @@ impl Figure for CrossEvaluation<'_> {
         let x = Ticks::new(-0.5..categories.len() as f64 - 0.5, keys);
         let y = value_range(rows.iter().map(|s| (s.mean - s.std, s.mean + s.std)), true);
         let y_span = y.end - y.start;
-        let mut chart = ChartBuilder::on(area)
-            .caption(format!("trained on {trained}"), font(18))
-            .margin(12)
-            .x_label_area_size(44)
-            .y_label_area_size(70)
-            .build_cartesian_2d(x, y)?;
+        let mut chart = panel_chart(area, &format!("trained on {trained}"), x, y)?;
         chart
             .configure_mesh()
             .disable_x_mesh()
@@ -184,12 +181,7 @@ impl Figure for HistoryEvaluation<'_> {
         let x = Ticks::new(first - 0.5..last + 0.5, lengths.iter().map(|&l| l as f64).collect());
         let y = value_range(rows.iter().map(|s| (s.mean - s.std, s.mean + s.std)), false);
         let y_span = y.end - y.start;
-        let mut chart = ChartBuilder::on(area)
-            .caption(&self.panels.tasks[index], font(18))
-            .margin(12)
-            .x_label_area_size(44)
-            .y_label_area_size(70)
-            .build_cartesian_2d(x, y)?;
+        let mut chart = panel_chart(area, &self.panels.tasks[index], x, y)?;
         chart
             .configure_mesh()
             .x_desc("history length at evaluation")

@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Once;
 
 use plotters::coord::Shift;
-use plotters::coord::ranged1d::{DefaultFormatting, KeyPointHint};
+use plotters::coord::ranged1d::{AsRangedCoord, DefaultFormatting, KeyPointHint};
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
@@ -173,6 +173,21 @@ fn legend_rows(algorithms: &[String], width: u32) -> Vec<Vec<usize>> {
 fn legend_entry_width(name: &str) -> u32 {
     // The swatch, a gap, about 0.6 em per character, and space before the next entry.
     28 + name.chars().count() as u32 * LEGEND_FONT_SIZE * 6 / 10 + 24
+}
+
+/// A panel's chart, captioned, with the margins and label areas every figure's panels have.
+pub(crate) fn panel_chart<'a, DB: DrawingBackend, X: AsRangedCoord>(
+    area: &'a DrawingArea<DB, Shift>,
+    caption: &str,
+    x: X,
+    y: Range<f64>,
+) -> Result<ChartContext<'a, DB, Cartesian2d<X::CoordDescType, RangedCoordf64>>, DrawingAreaErrorKind<DB::ErrorType>> {
+    ChartBuilder::on(area)
+        .caption(caption, font(18))
+        .margin(12)
+        .x_label_area_size(44)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x, y)
 }
 
 /// The range covering every `(low, high)` with a margin, and 0 when `with_zero`.

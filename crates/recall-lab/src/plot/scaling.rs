@@ -7,7 +7,9 @@ use std::path::{Path, PathBuf};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::{Drawn, Figure, Header, Ticks, colour, distinct, font, light_lines, save, value_label, value_range};
+use super::{
+    Drawn, Figure, Header, Ticks, colour, distinct, font, light_lines, panel_chart, save, value_label, value_range,
+};
 use crate::LabError;
 
 /// One measured run of a scaling sweep.
@@ -68,12 +70,7 @@ impl Figure for Scaling<'_> {
         let x = Ticks::new(first.log2() - 0.3..last.log2() + 0.3, actors.iter().map(|&a| (a as f64).log2()).collect());
         let y = value_range(self.points.iter().map(|p| (value(p), value(p))), true);
         let y_span = y.end - y.start;
-        let mut chart = ChartBuilder::on(area)
-            .caption(PANELS[index], font(18))
-            .margin(12)
-            .x_label_area_size(44)
-            .y_label_area_size(70)
-            .build_cartesian_2d(x, y)?;
+        let mut chart = panel_chart(area, PANELS[index], x, y)?;
         chart
             .configure_mesh()
             .x_desc("actors")

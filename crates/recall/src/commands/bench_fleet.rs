@@ -23,6 +23,7 @@ use rand_chacha::ChaCha8Rng;
 use recall_algo::Agent;
 use recall_env::build;
 use recall_node::context::Rejections;
+use recall_node::convert::append_step;
 use recall_node::outbox::Outbox;
 use recall_node::remote_env::claim_instance;
 use recall_node::{Connection, Mode, Role, RunContext, StopSignal};
@@ -322,14 +323,7 @@ fn simulated_actor(
             next += every;
             let at = (chunks * CHUNK) % EPISODE;
             let mut chunk = TransitionChunk::empty(&id, episode, 0, recorded[0].obs.len(), recorded[0].act.len());
-            for record in &recorded[at..at + CHUNK] {
-                chunk.obs.extend_from_slice(&record.obs);
-                chunk.act.extend_from_slice(&record.act);
-                chunk.reward.push(record.reward as f32);
-                chunk.next_obs.extend_from_slice(&record.next_obs);
-                chunk.terminated.push(record.terminated);
-                chunk.truncated.push(record.truncated);
-            }
+            recorded[at..at + CHUNK].iter().for_each(|record| append_step(&mut chunk, record));
             chunks += 1;
             if at + CHUNK == EPISODE {
                 chunk.episode_end = Some(EpisodeSummary { ret: 0.0, len: EPISODE as u32 });
