@@ -5,6 +5,7 @@
 mod cli;
 mod commands;
 mod denials;
+mod progress_bar;
 
 use std::io::IsTerminal;
 

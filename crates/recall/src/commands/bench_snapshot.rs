@@ -7,13 +7,15 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use recall_env::build;
 use recall_node::replay::snapshot::{self, Header, Identity, SnapshotWriter};
 use recall_node::replay::{SNAPSHOT_PIECE_SLOTS, ServerState};
 use recall_replay::{Batch, EpisodeStore, SlotCopier, Transition};
+
+use crate::progress_bar::progress_bar;
 
 /// Transitions inserted and batches sampled per round, as a busy replay server does.
 const INSERTS_PER_ROUND: usize = 50;
@@ -116,12 +118,7 @@ fn insert(store: &mut EpisodeStore, rng: &mut ChaCha8Rng, n: u64, o: usize, a: u
 }
 
 fn bar(len: u64, message: &'static str) -> ProgressBar {
-    let bar = ProgressBar::new(len);
-    bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} {msg}")
-            .expect("a valid template")
-            .progress_chars("=> "),
-    );
+    let bar = progress_bar(len, "{pos}/{len} {msg}");
     bar.set_message(message);
     bar
 }

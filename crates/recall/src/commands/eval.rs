@@ -12,7 +12,6 @@ use std::io::Write;
 use std::path::Path;
 
 use anyhow::Context;
-use indicatif::{ProgressBar, ProgressStyle};
 use recall_env::TaskId;
 use recall_lab::eval::{
     EvalSummary, EvalTask, Evaluation, TrainedAgent, evaluations_csv, find_trained_runs, read_stored, summarize,
@@ -20,6 +19,7 @@ use recall_lab::eval::{
 use recall_lab::plot::{CrossEvaluation, HistoryEvaluation};
 
 use crate::cli::EvalArgs;
+use crate::progress_bar::progress_bar;
 
 pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let evaluations = if args.stored { read_stored(&args.paths)? } else { evaluate(&args)? };
@@ -57,9 +57,7 @@ fn evaluate(args: &EvalArgs) -> anyhow::Result<Vec<Evaluation>> {
     if jobs.is_empty() {
         anyhow::bail!("nothing to evaluate: every combination of run, task and history length was skipped");
     }
-    let bar = ProgressBar::new(jobs.len() as u64).with_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} evaluations").expect("a valid template"),
-    );
+    let bar = progress_bar(jobs.len() as u64, "{pos}/{len} evaluations");
     let mut evaluations = Vec::new();
     for (agent, task, length) in jobs {
         evaluations.push(agent.evaluate(&task, length, args.episodes, args.seed)?);

@@ -9,11 +9,11 @@ use std::io::Write;
 use std::time::Duration;
 
 use anyhow::Context;
-use indicatif::{ProgressBar, ProgressStyle};
 use recall_lab::grid;
 use recall_lab::runner::{self, RunEvent};
 
 use crate::cli::ExperimentArgs;
+use crate::progress_bar::progress_bar;
 
 pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
     if args.jobs == 0 {
@@ -90,12 +90,7 @@ fn run_with_progress_bar(
     program: &std::path::Path,
     jobs: usize,
 ) -> runner::GridOutcome {
-    let bar = ProgressBar::new(total as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} runs  eta {eta}  {msg}")
-            .expect("a valid template")
-            .progress_chars("=> "),
-    );
+    let bar = progress_bar(total as u64, "{pos}/{len} runs  eta {eta}  {msg}");
     bar.set_position(finished as u64);
     bar.enable_steady_tick(Duration::from_millis(500));
     // Without a terminal the bar is hidden, and each run's end is logged instead.

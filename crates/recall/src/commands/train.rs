@@ -6,7 +6,7 @@
 use std::time::Duration;
 
 use anyhow::Context;
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use recall_config::RunConfig;
 use recall_node::all_in_one::{self, Embedded};
 use recall_node::{Connection, StopSignal};
@@ -14,6 +14,7 @@ use recall_run::{EpochRecord, Observer, Progress, RunDir};
 
 use crate::cli::TrainArgs;
 use crate::commands::shutdown;
+use crate::progress_bar::progress_bar;
 
 /// The README's default run, compiled in so `recall train` works from anywhere.
 const DEFAULT_CONFIG: &str = include_str!("../../../../configs/default.toml");
@@ -94,14 +95,7 @@ struct ProgressDisplay {
 
 impl ProgressDisplay {
     fn new(total: usize) -> Self {
-        let bar = ProgressBar::new(total as u64);
-        bar.set_style(
-            ProgressStyle::with_template(
-                "{elapsed_precise} [{bar:30}] {human_pos}/{human_len} steps  {msg}  eta {eta}",
-            )
-            .expect("a valid template")
-            .progress_chars("=> "),
-        );
+        let bar = progress_bar(total as u64, "{human_pos}/{human_len} steps  {msg}  eta {eta}");
         bar.enable_steady_tick(Duration::from_millis(500));
         Self { bar }
     }
