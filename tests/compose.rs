@@ -7,6 +7,8 @@
 //! Without a Docker engine the tests say so and pass, unless `RECALL_REQUIRE_DOCKER` is
 //! set (`.ci/run` sets it), which makes a missing engine a failure.
 
+mod support;
+
 use std::fs::File;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -290,7 +292,7 @@ fn docker(args: &[&str]) -> Output {
 #[test]
 fn a_scaled_deployment_trains_to_its_budget_and_the_host_reads_every_role() {
     let Some(_one) = docker_ready() else { return };
-    let python = python_with_zenoh();
+    let python = support::python();
     let mut deployment = Deployment::new("scaled", "docker-compose.yml", 20_000);
     deployment.up(&[("env", 2), ("actor", 3)]);
     let script = repo().join("tests/watch_metrics.py");
@@ -339,20 +341,6 @@ fn a_scaled_deployment_trains_to_its_budget_and_the_host_reads_every_role() {
     assert_eq!(envs.len(), 2, "two env servers named themselves apart: {envs:?}");
     let stored = deployment.newest("replay").unwrap()["stored_by_actor"].clone();
     assert_eq!(stored.as_object().unwrap().len(), 3, "three actors were stored: {stored}");
-}
-
-/// The Python interpreter of a venv with eclipse-zenoh: `RECALL_PYTHON`, or the one
-/// tests/distributed.rs makes under `target/`.
-fn python_with_zenoh() -> PathBuf {
-    if let Ok(python) = std::env::var("RECALL_PYTHON") {
-        return python.into();
-    }
-    let venv = repo().join("target/python-venv");
-    if !venv.join("bin/python").exists() {
-        run(Command::new("python3").args(["-m", "venv"]).arg(&venv));
-        run(Command::new(venv.join("bin/pip")).args(["install", "--quiet", "eclipse-zenoh==1.10.2"]));
-    }
-    venv.join("bin/python")
 }
 
 #[test]

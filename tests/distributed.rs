@@ -8,6 +8,8 @@
 //! a secured router shows that strangers cannot log in and that a role's user can do
 //! nothing but its own part.
 
+mod support;
+
 use std::fs::File;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -172,24 +174,6 @@ fn role_args(name: &str, run: &str, endpoint: &str, sets: &[&str], extra: &[&str
     args
 }
 
-/// The Python interpreter of a venv with eclipse-zenoh: `RECALL_PYTHON`, or one made
-/// under `target/` on first use.
-fn python_with_zenoh() -> PathBuf {
-    if let Ok(python) = std::env::var("RECALL_PYTHON") {
-        return python.into();
-    }
-    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target/python-venv");
-    let python = venv.join("bin/python");
-    if !python.exists() {
-        let made = Command::new("python3").args(["-m", "venv"]).arg(&venv).status();
-        assert!(made.is_ok_and(|s| s.success()), "python3 -m venv {} failed", venv.display());
-        let installed =
-            Command::new(venv.join("bin/pip")).args(["install", "--quiet", "eclipse-zenoh==1.10.2"]).status();
-        assert!(installed.is_ok_and(|s| s.success()), "pip install eclipse-zenoh failed");
-    }
-    python
-}
-
 #[test]
 fn separate_processes_train_and_survive_a_killed_actor_and_garbage() {
     let dir = tempfile::tempdir().unwrap();
@@ -227,7 +211,7 @@ fn separate_processes_train_and_survive_a_killed_actor_and_garbage() {
         ["watch", "--run", run, "--json"].iter().map(|s| s.to_string()).chain(connect.clone()).collect();
     let watch = Process::recall(dir, "watch", &watch_args);
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/watch_metrics.py");
-    let python = python_with_zenoh();
+    let python = support::python();
     let python_client = Process::start(
         dir,
         "python",
@@ -1133,7 +1117,7 @@ fn a_secured_router_lets_each_user_do_only_its_roles_part() {
     let python_client = Process::start(
         dir,
         "python",
-        python_with_zenoh().to_str().unwrap(),
+        support::python().to_str().unwrap(),
         &[script.display().to_string(), endpoint.clone(), run.into(), "240".into(), viewer_file],
     );
     let (mut roles, mut learner, everyone) = start_logged_in(dir, &role, &router, &watch);

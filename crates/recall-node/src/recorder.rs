@@ -133,10 +133,13 @@ pub fn record(
                 continue;
             }
         };
-        if let Some(dir) = run_dir.as_deref_mut()
-            && !matches!(metric.body, MetricBody::Updates { .. })
-        {
-            dir.log(&serde_json::to_value(&metric)?)?;
+        if let Some(dir) = run_dir.as_deref_mut() {
+            match &metric.body {
+                MetricBody::Updates { reports, .. } => {
+                    reports.iter().try_for_each(|r| dir.update(&update_report(r)))?;
+                }
+                _ => dir.log(&serde_json::to_value(&metric)?)?,
+            }
         }
         let written = rows.take(metric.body, Instant::now());
         observer.progress(&rows.progress);

@@ -4,7 +4,9 @@
 //! - [`seeds`]: every random stream of a run, derived from its one seed;
 //! - [`rollout`]: an episode in progress: the env, the history window, acting, testing;
 //! - [`stats`]: per-epoch statistics and the Spinning Up `progress.txt` columns;
-//! - [`run_dir`]: the run directory (config, progress table, metrics log, checkpoints);
+//! - [`run_dir`]: the run directory (config, progress table, metrics log, TensorBoard
+//!   events, checkpoints);
+//! - [`tensorboard`]: TensorBoard event files;
 //! - [`progress`]: what a run reports as it goes, to a progress bar or nothing.
 #![forbid(unsafe_code)]
 
@@ -13,6 +15,7 @@ pub mod rollout;
 pub mod run_dir;
 pub mod seeds;
 pub mod stats;
+pub mod tensorboard;
 
 pub use progress::{Observer, Progress};
 pub use rollout::{EpisodeRunner, PolicyRows, StepRecord, TestEpisode};

@@ -154,7 +154,11 @@ impl Trainer {
                     self.store
                         .sample(&mut self.sampling_rng, self.batch.history_length, &mut self.batch)
                         .expect("the store holds update_after >= batch_size transitions");
-                    stats.update(&self.agent.update(&self.batch)?);
+                    let report = self.agent.update(&self.batch)?;
+                    if let Some(dir) = &mut self.run_dir {
+                        dir.update(&report)?;
+                    }
+                    stats.update(&report);
                 }
             }
             if episode_over || step % t.update_every == 0 {
