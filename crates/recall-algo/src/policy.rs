@@ -57,6 +57,11 @@ impl Policy {
         Ok(Self::new(spec, net, config.algo.act_noise, bounds.clone()))
     }
 
+    /// The actor's architecture.
+    pub fn spec(&self) -> &NetSpec {
+        &self.spec
+    }
+
     /// The action for one observation and its history row (`hist_obs [L·O]`,
     /// `hist_act [L·A]`, `hist_len`): deterministic (test mode) when `explore` is `None`;
     /// with `Some(rng)` the TD3 family adds `N(0, act_noise)` per entry then clamps to the

@@ -105,6 +105,15 @@ impl TrainedAgent {
         Ok(Self { dir, config, agent, spec })
     }
 
+    pub fn agent(&self) -> &Agent {
+        &self.agent
+    }
+
+    /// The spec of the task it was trained on.
+    pub fn task_spec(&self) -> &TaskSpec {
+        &self.spec
+    }
+
     /// The history length the agent was trained with (0 for the baselines without one).
     pub fn history_length(&self) -> usize {
         self.config.algo.history_length_used()

@@ -79,7 +79,7 @@ impl ActionScale {
 
 /// The name and hidden widths of a network's last MLP: PI (`integrate`) for LSTM-TD3, the
 /// whole MLP (`mlp`) for the baselines.
-pub(crate) fn last_mlp(spec: &NetSpec) -> (&'static str, &[usize]) {
+pub fn last_mlp(spec: &NetSpec) -> (&'static str, &[usize]) {
     match &spec.body {
         Body::Recurrent(r) => ("integrate", &r.integrate),
         Body::Mlp { hidden } | Body::Window { hidden, .. } => ("mlp", hidden),

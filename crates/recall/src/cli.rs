@@ -33,6 +33,8 @@ pub enum Command {
     Plot(PlotArgs),
     /// Test trained agents on other sensor models and history lengths (cross-evaluation).
     Eval(EvalArgs),
+    /// Write a trained actor as an ONNX graph, to run the policy without Recall.
+    Export(ExportArgs),
     /// Run a Zenoh router for roles in separate processes to meet at.
     Router(RouterArgs),
     /// Run one role of a run in this process (`recall env serve` is the simulator-env role).
@@ -265,6 +267,15 @@ pub struct PlotArgs {
     /// solved), the mean and its band hide it.
     #[arg(long)]
     pub seeds: bool,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct ExportArgs {
+    /// A run directory, or a checkpoint file in one.
+    pub path: PathBuf,
+    /// Where to write the ONNX model of the actor.
+    #[arg(long, value_name = "FILE")]
+    pub onnx: PathBuf,
 }
 
 #[derive(Debug, clap::Args)]
@@ -515,6 +526,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Table(args) => commands::table::run(args),
         Command::Plot(args) => commands::plot::run(args),
         Command::Eval(args) => commands::eval::run(args),
+        Command::Export(args) => commands::export::run(args),
         Command::Bench(BenchCommand::Learner { seconds, case: Some(case), threads }) => {
             commands::bench::learner_case(&case, seconds, threads)
         }

@@ -9,6 +9,7 @@ pub mod cli_reference;
 pub mod env;
 pub mod eval;
 pub mod experiment;
+pub mod export;
 pub mod health;
 pub mod plot;
 pub mod roles;
