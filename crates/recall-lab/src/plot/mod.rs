@@ -175,13 +175,17 @@ fn legend_entry_width(name: &str) -> u32 {
     28 + name.chars().count() as u32 * LEGEND_FONT_SIZE * 6 / 10 + 24
 }
 
+/// A panel's chart: any x axis, a linear y axis.
+pub(crate) type PanelChart<'a, DB, X> =
+    ChartContext<'a, DB, Cartesian2d<<X as AsRangedCoord>::CoordDescType, RangedCoordf64>>;
+
 /// A panel's chart, captioned, with the margins and label areas every figure's panels have.
 pub(crate) fn panel_chart<'a, DB: DrawingBackend, X: AsRangedCoord>(
     area: &'a DrawingArea<DB, Shift>,
     caption: &str,
     x: X,
     y: Range<f64>,
-) -> Result<ChartContext<'a, DB, Cartesian2d<X::CoordDescType, RangedCoordf64>>, DrawingAreaErrorKind<DB::ErrorType>> {
+) -> Result<PanelChart<'a, DB, X>, DrawingAreaErrorKind<DB::ErrorType>> {
     ChartBuilder::on(area)
         .caption(caption, font(18))
         .margin(12)

@@ -27,6 +27,8 @@ pub const HELD_BYTES_PER_ACTOR: usize = 16 << 20;
 pub const HELD_BYTES: usize = 512 << 20;
 
 /// What becomes of a chunk that came.
+// Matched as soon as it is returned: boxing the chunk would only add an allocation per chunk.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug)]
 pub enum Admitted {
     /// Store it now.

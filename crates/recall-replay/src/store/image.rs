@@ -410,7 +410,7 @@ mod tests {
             EpisodeStore::from_image(head.clone(), without_last.iter().map(Piece::view)).unwrap_err(),
             ImageError::Incomplete { restored: 30, len: 40 }
         );
-        let swapped = vec![pieces[1].clone(), pieces[0].clone()];
+        let swapped = [pieces[1].clone(), pieces[0].clone()];
         assert!(matches!(
             EpisodeStore::from_image(head.clone(), swapped.iter().map(Piece::view)),
             Err(ImageError::OutOfOrder { first: 10, expected: 0, .. })
