@@ -52,3 +52,15 @@ grid NAME:
 # and would start again from scratch in the next checkout anyway).
 keep-runs:
     for run in docs/runs/*/*/; do if [ -f "$run/done" ]; then git add "$run"; fi; done
+
+# Recall's learner against its PyTorch twin (crates/recall/benches/torch_learner.py), every
+# case × layout × threads, interleaved over rounds, with the matmul ceiling, e.g.
+# `just bench-vs-torch --seconds 10 --cases 'LSTM-TD3(5)' TD3`. Run it on an idle machine.
+# Makes the venv target/torch-venv when it has no torch.
+[positional-arguments]
+bench-vs-torch *ARGS:
+    if ! target/torch-venv/bin/python -c 'import torch' 2>/dev/null; then \
+        python3 -m venv target/torch-venv && target/torch-venv/bin/pip install torch==2.16.0 numpy; \
+    fi
+    cargo build --release
+    target/torch-venv/bin/python crates/recall/benches/bench_vs_torch.py "$@"

@@ -420,6 +420,10 @@ pub enum BenchCommand {
         /// The case's `train.threads` (with --case).
         #[arg(long, default_value_t = 1, requires = "case")]
         threads: usize,
+        /// The LSTM-TD3 cases' network sizes: Recall's defaults, or the reference code's
+        /// (CFE [128, 128], PI [128], critics' history without past actions).
+        #[arg(long, value_enum, default_value_t = commands::bench::Layout::Recall)]
+        layout: commands::bench::Layout,
     },
 }
 
@@ -527,10 +531,12 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Plot(args) => commands::plot::run(args),
         Command::Eval(args) => commands::eval::run(args),
         Command::Export(args) => commands::export::run(args),
-        Command::Bench(BenchCommand::Learner { seconds, case: Some(case), threads }) => {
-            commands::bench::learner_case(&case, seconds, threads)
+        Command::Bench(BenchCommand::Learner { seconds, case: Some(case), threads, layout }) => {
+            commands::bench::learner_case(&case, seconds, threads, layout)
         }
-        Command::Bench(BenchCommand::Learner { seconds, case: None, .. }) => commands::bench::learner(seconds),
+        Command::Bench(BenchCommand::Learner { seconds, case: None, layout, .. }) => {
+            commands::bench::learner(seconds, layout)
+        }
         Command::Bench(BenchCommand::Step { steps }) => commands::bench_net::step(steps),
         Command::Bench(BenchCommand::Snapshot { transitions, dir }) => {
             commands::bench_snapshot::run(transitions, dir.as_deref())

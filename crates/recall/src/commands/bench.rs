@@ -6,6 +6,10 @@
 //! The threads are `train.threads`: with 2 the two critics run side by side, each matrix
 //! product on one thread. Each case runs in a child process of its own (`--case`,
 //! `--threads`), so one case's threads and caches do not colour the next.
+//!
+//! `--layout reference` gives the LSTM-TD3 cases the layer sizes the paper's reference code
+//! runs (CFE [128, 128], PI [128], critics without past actions in their history) instead of
+//! Recall's defaults; `crates/recall/benches/torch_learner.py` is the PyTorch twin of both.
 
 use std::process::Command;
 use std::time::{Duration, Instant};
@@ -30,6 +34,38 @@ const CASES: &[(&str, Algorithm, usize)] = &[
     ("TD3 [256, 256]", Algorithm::Td3, 0),
 ];
 
+/// The LSTM-TD3 network sizes a case runs with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Layout {
+    /// Recall's defaults (configs/defaults.toml): CFE [128], PI [128, 128], critics' history
+    /// with past actions.
+    #[default]
+    Recall,
+    /// The reference code's sizes: CFE [128, 128], PI [128], critics' history without past
+    /// actions (the actor's keeps them).
+    Reference,
+}
+
+impl Layout {
+    /// The name `--layout` takes.
+    fn name(self) -> &'static str {
+        match self {
+            Layout::Recall => "recall",
+            Layout::Reference => "reference",
+        }
+    }
+
+    /// Sets the layout's network sizes in `config` (an LSTM-TD3 config; the MLP baselines
+    /// have no such branches).
+    fn apply(self, config: &mut RunConfig) {
+        if self == Layout::Reference && config.algo.name == Algorithm::LstmTd3 {
+            config.network.current = vec![128, 128];
+            config.network.integrate = vec![128];
+            config.algo.critic_past_actions = Some(false);
+        }
+    }
+}
+
 /// What a child process measured.
 #[derive(Debug, Serialize, Deserialize)]
 struct Measured {
@@ -40,15 +76,18 @@ struct Measured {
 }
 
 /// Runs every case on 1 and 2 threads and prints a Markdown table.
-pub fn learner(seconds: f64) -> anyhow::Result<()> {
+pub fn learner(seconds: f64, layout: Layout) -> anyhow::Result<()> {
     let exe = std::env::current_exe().context("finding the recall binary")?;
+    if layout != Layout::Recall {
+        println!("Layout: {} (LSTM-TD3 cases)\n", layout.name());
+    }
     println!("| case | threads | updates/s | forward | backward | optimiser |");
     println!("| --- | --- | --- | --- | --- | --- |");
     for (name, _, _) in CASES {
         for threads in [1, 2] {
             let out = Command::new(&exe)
                 .args(["bench", "learner", "--case", name, "--seconds", &seconds.to_string()])
-                .args(["--threads", &threads.to_string()])
+                .args(["--threads", &threads.to_string(), "--layout", layout.name()])
                 .output()
                 .context("running a benchmark case")?;
             if !out.status.success() {
@@ -69,7 +108,7 @@ pub fn learner(seconds: f64) -> anyhow::Result<()> {
 }
 
 /// Measures one case in this process and prints its result as JSON.
-pub fn learner_case(case: &str, seconds: f64, threads: usize) -> anyhow::Result<()> {
+pub fn learner_case(case: &str, seconds: f64, threads: usize, layout: Layout) -> anyhow::Result<()> {
     let Some(&(_, algo, history_length)) = CASES.iter().find(|(name, _, _)| *name == case) else {
         let known: Vec<&str> = CASES.iter().map(|c| c.0).collect();
         bail!("unknown benchmark case `{case}`; known: {}", known.join(", "));
@@ -78,6 +117,7 @@ pub fn learner_case(case: &str, seconds: f64, threads: usize) -> anyhow::Result<
     config.algo.name = algo;
     config.algo.history_length = history_length;
     config.train.threads = threads;
+    layout.apply(&mut config);
     let mut agent = Agent::new(&config, OBS, ACT, &ActionBounds::symmetric(ACT, 1.0))?;
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let batches: Vec<Batch> =
