@@ -11,6 +11,7 @@ use recall_env::{ActionBounds, Env, EnvError, Step, TaskSpec};
 use recall_proto::{ClaimReply, ClaimRequest, EnvCommand, EnvReply, StepCommand, StepOutcome, TaskSpecMsg, encode};
 use zenoh::Wait;
 use zenoh::pubsub::Subscriber;
+use zenoh::query::ConsolidationMode;
 
 use crate::context::{Rejections, RunContext, zenoh_error};
 
@@ -21,10 +22,13 @@ pub fn claim_instance(
     rejections: &Rejections,
 ) -> anyhow::Result<Option<ClaimReply>> {
     let request = ClaimRequest { actor: actor.to_string() };
+    // Every server's offer, not Zenoh's default of the latest reply per key: each server
+    // answers on `env/claim` itself, and an offer consolidated away would stay reserved.
     let replies = context
         .session
         .get(context.keys.env_claim())
         .payload(encode(&request))
+        .consolidation(ConsolidationMode::None)
         .timeout(Duration::from_secs(2))
         .wait()
         .map_err(zenoh_error)?;
