@@ -10,10 +10,8 @@
 
 mod support;
 
-use std::fs::File;
-use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::path::Path;
+use std::process::Command;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -23,109 +21,7 @@ use recall_proto::{
 use serde_json::Value;
 use zenoh::Wait;
 
-const RECALL: &str = env!("CARGO_BIN_EXE_recall");
-
-/// A child process that is killed if the test ends early; its output goes to files.
-struct Process {
-    name: String,
-    child: Child,
-    stdout: PathBuf,
-    stderr: PathBuf,
-}
-
-/// Where a process writes, to show when a test fails.
-#[derive(Clone)]
-struct Logs {
-    name: String,
-    stdout: PathBuf,
-    stderr: PathBuf,
-}
-
-impl Logs {
-    fn tail(&self) -> String {
-        let tail = |path: &Path| {
-            let text = std::fs::read_to_string(path).unwrap_or_default();
-            let lines: Vec<&str> = text.lines().collect();
-            lines[lines.len().saturating_sub(30)..].join("\n")
-        };
-        format!("--- {} stderr ---\n{}\n--- stdout ---\n{}", self.name, tail(&self.stderr), tail(&self.stdout))
-    }
-}
-
-impl Process {
-    fn start(dir: &Path, name: &str, program: &str, args: &[String]) -> Process {
-        let (stdout, stderr) = (dir.join(format!("{name}.out")), dir.join(format!("{name}.err")));
-        let child = Command::new(program)
-            .args(args)
-            .current_dir(dir)
-            .env("RUST_LOG", "recall=info,recall_node=info,warn")
-            .stdin(Stdio::null())
-            .stdout(File::create(&stdout).unwrap())
-            .stderr(File::create(&stderr).unwrap())
-            .spawn()
-            .unwrap_or_else(|e| panic!("starting {name} ({program}): {e}"));
-        Process { name: name.into(), child, stdout, stderr }
-    }
-
-    fn recall(dir: &Path, name: &str, args: &[String]) -> Process {
-        Self::start(dir, name, RECALL, args)
-    }
-
-    /// Waits for a clean exit.
-    fn finishes(&mut self, within: Duration) {
-        let deadline = Instant::now() + within;
-        while Instant::now() < deadline {
-            if let Some(status) = self.child.try_wait().unwrap() {
-                assert!(status.success(), "{} exited with {status}:\n{}", self.name, self.log());
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(100));
-        }
-        panic!("{} did not finish within {within:?}:\n{}", self.name, self.log());
-    }
-
-    fn logs(&self) -> Logs {
-        Logs { name: self.name.clone(), stdout: self.stdout.clone(), stderr: self.stderr.clone() }
-    }
-
-    fn log(&self) -> String {
-        self.logs().tail()
-    }
-}
-
-impl Drop for Process {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
-}
-
-/// The metrics `recall watch --json` has printed so far.
-fn metrics(watch: &Process) -> Vec<Value> {
-    let Ok(file) = File::open(&watch.stdout) else { return Vec::new() };
-    BufReader::new(file).lines().map_while(Result::ok).filter_map(|l| serde_json::from_str(&l).ok()).collect()
-}
-
-fn wait_for(what: &str, within: Duration, processes: &[Logs], mut done: impl FnMut() -> bool) {
-    let deadline = Instant::now() + within;
-    while Instant::now() < deadline {
-        if done() {
-            return;
-        }
-        std::thread::sleep(Duration::from_millis(200));
-    }
-    let logs: Vec<String> = processes.iter().map(Logs::tail).collect();
-    panic!("timed out after {within:?} waiting until {what}\n{}", logs.join("\n"));
-}
-
-/// The newest metric of `kind` from process `id`, if any.
-fn newest<'a>(all: &'a [Value], kind: &str, id: &str) -> Option<&'a Value> {
-    all.iter().rev().find(|m| m["kind"] == kind && m["id"] == id)
-}
+use support::processes::{Logs, Process, RECALL, field, free_port, metrics, newest, role_args, wait_for};
 
 /// How many parameter versions actor `id` has reported acting with.
 fn held_versions(all: &[Value], id: &str) -> usize {
@@ -136,10 +32,6 @@ fn held_versions(all: &[Value], id: &str) -> usize {
         .filter(|v| *v > 0)
         .collect();
     versions.len()
-}
-
-fn field(metric: Option<&Value>, name: &str) -> u64 {
-    metric.and_then(|m| m[name].as_u64()).unwrap_or(0)
 }
 
 /// The `--set` values of a short TD3 run on Pendulum under `schedule`: [32, 32] networks,
@@ -160,18 +52,6 @@ fn quick_td3(schedule: &str, total: u64, epoch: u64, extra: &[&str]) -> Vec<Stri
     .into();
     sets.extend(extra.iter().map(|s| s.to_string()));
     sets
-}
-
-/// `recall <name…> --run <run>` as a client of the router at `endpoint`, with `--set`
-/// for each of `sets`, then `extra`.
-fn role_args(name: &str, run: &str, endpoint: &str, sets: &[&str], extra: &[&str]) -> Vec<String> {
-    let mut args: Vec<String> = name.split(' ').map(String::from).collect();
-    args.extend(["--run", run, "--mode", "client", "--connect", endpoint].map(String::from));
-    for set in sets {
-        args.extend(["--set".into(), set.to_string()]);
-    }
-    args.extend(extra.iter().map(|s| s.to_string()));
-    args
 }
 
 #[test]

@@ -1,5 +1,7 @@
 //! What several of the root tests share.
 
+pub mod processes;
+
 use std::path::PathBuf;
 use std::process::Command;
 use std::sync::Mutex;
