@@ -637,7 +637,7 @@ fn hex(text: &str) -> Vec<u8> {
     text.split_whitespace().map(|pair| u8::from_str_radix(pair, 16).unwrap()).collect()
 }
 
-/// The two worked examples of docs/protocol.md, byte for byte.
+/// The worked examples of docs/protocol.md, byte for byte (python/recall_env checks them too).
 #[test]
 fn documented_hex_examples_match_the_encoder() {
     let command = EnvCommand { actor: "a1".into(), episode: 7, step: 3, command: StepCommand::Act(vec![1.0, -0.5]) };
@@ -654,6 +654,42 @@ fn documented_hex_examples_match_the_encoder() {
     let expected = hex("52 43 04 00 06  64 00 00 00  05 00 00 00  86 0b 00 00 00 00 00 00");
     assert_eq!(encode(&request), expected);
     assert_eq!(decode::<SampleRequest>(&expected), Ok(request));
+
+    let reply = ClaimReply {
+        env_id: "e0_1".into(),
+        spec: TaskSpecMsg {
+            name: "Pendulum".into(),
+            obs_dim: 3,
+            act_dim: 1,
+            action_low: vec![-2.0],
+            action_high: vec![2.0],
+            max_episode_steps: 200,
+        },
+    };
+    let expected = hex("52 43 04 00 02
+        04 00 00 00 00 00 00 00  65 30 5f 31
+        08 00 00 00 00 00 00 00  50 65 6e 64 75 6c 75 6d
+        03 00 00 00  01 00 00 00
+        01 00 00 00 00 00 00 00  00 00 00 c0
+        01 00 00 00 00 00 00 00  00 00 00 40
+        c8 00 00 00");
+    assert_eq!(encode(&reply), expected);
+    assert_eq!(decode::<ClaimReply>(&expected), Ok(reply));
+
+    let outcome = StepOutcome::Observed {
+        obs: vec![1.0, 0.0, -0.5],
+        reward: -0.25,
+        terminated: false,
+        truncated: true,
+        distance: None,
+    };
+    let step = EnvReply { episode: 7, step: 3, outcome };
+    let expected = hex("52 43 04 00 04
+        07 00 00 00 00 00 00 00  03 00 00 00  00 00 00 00
+        03 00 00 00 00 00 00 00  00 00 80 3f  00 00 00 00  00 00 00 bf
+        00 00 00 00 00 00 d0 bf  00 01 00");
+    assert_eq!(encode(&step), expected);
+    assert_eq!(decode::<EnvReply>(&expected), Ok(step));
 }
 
 #[test]
