@@ -21,7 +21,9 @@ use recall_proto::{
 use serde_json::Value;
 use zenoh::Wait;
 
-use support::processes::{Logs, Process, RECALL, field, free_port, metrics, newest, role_args, wait_for};
+use support::processes::{
+    Logs, Process, RECALL, dead_env_server_handled, field, free_port, metrics, newest, role_args, wait_for,
+};
 
 /// How many parameter versions actor `id` has reported acting with.
 fn held_versions(all: &[Value], id: &str) -> usize {
@@ -172,12 +174,7 @@ fn separate_processes_train_and_survive_a_killed_actor_and_garbage() {
     env.child.kill().unwrap();
     env.child.wait().unwrap();
     wait_for("an actor of the dead env server acts on the other one", Duration::from_secs(60), &everyone, || {
-        let all = metrics(&watch);
-        let timeouts = field(newest(&all, "actor", "actor0"), "env_timeouts")
-            + field(newest(&all, "actor", "actor2"), "env_timeouts");
-        timeouts >= 2
-            && newest(&all, "env", "env1").is_some_and(|m| m["claimed"] == 1 && m["steps"].as_u64() > Some(0))
-            && field(newest(&all, "replay", "replay0"), "cut_short") > cut_before
+        dead_env_server_handled(&metrics(&watch), ["actor0", "actor2"], "env1", cut_before)
     });
 
     learner.finishes(Duration::from_secs(400));

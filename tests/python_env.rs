@@ -17,7 +17,9 @@ use recall_proto::{
 use serde_json::Value;
 use zenoh::Wait;
 
-use support::processes::{Logs, Process, field, free_port, metrics, newest, role_args, wait_for};
+use support::processes::{
+    Logs, Process, dead_env_server_handled, field, free_port, metrics, newest, role_args, wait_for,
+};
 
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -390,12 +392,7 @@ fn a_killed_python_env_server_is_given_up_like_recalls() {
     env0.child.wait().unwrap();
     let processes: Vec<Logs> = roles.iter().chain([&env1, &router]).map(Process::logs).collect();
     wait_for("an actor of the dead server acts on the other one", Duration::from_secs(60), &processes, || {
-        let all = metrics(&watch);
-        let timeouts = field(newest(&all, "actor", "actor0"), "env_timeouts")
-            + field(newest(&all, "actor", "actor1"), "env_timeouts");
-        timeouts >= 2
-            && newest(&all, "env", "py1").is_some_and(|m| m["claimed"] == 1 && m["steps"].as_u64() > Some(0))
-            && field(newest(&all, "replay", "replay0"), "cut_short") > cut_before
+        dead_env_server_handled(&metrics(&watch), ["actor0", "actor1"], "py1", cut_before)
     });
     stop_run(&endpoint, run, None);
     for process in roles.iter_mut().chain([&mut env1]) {

@@ -138,3 +138,13 @@ pub fn role_args(name: &str, run: &str, endpoint: &str, sets: &[&str], extra: &[
     args.extend(extra.iter().map(|s| s.to_string()));
     args
 }
+
+/// Whether the death of an env server is handled as it should be: `actors` timed out on it
+/// (twice in all), `survivor` steps a claimed instance, and the replay server has stored an
+/// episode cut short since it had stored `cut_before` of them.
+pub fn dead_env_server_handled(all: &[Value], actors: [&str; 2], survivor: &str, cut_before: u64) -> bool {
+    let timeouts: u64 = actors.iter().map(|actor| field(newest(all, "actor", actor), "env_timeouts")).sum();
+    timeouts >= 2
+        && newest(all, "env", survivor).is_some_and(|m| m["claimed"] == 1 && m["steps"].as_u64() > Some(0))
+        && field(newest(all, "replay", "replay0"), "cut_short") > cut_before
+}
