@@ -31,21 +31,9 @@ fn tiny_run(dir: &Path) -> PathBuf {
 
 /// [`tiny_run`] with more arguments (a config, more `--set`s) after the small sizes.
 fn tiny_run_with(dir: &Path, extra: &[&str]) -> PathBuf {
-    let sets = [
-        "train.total_steps=600",
-        "train.start_steps=200",
-        "train.update_after=200",
-        "train.steps_per_epoch=300",
-        "train.test_episodes=1",
-        "algo.batch_size=16",
-        "network.memory_pre=[16]",
-        "network.memory_size=16",
-        "network.current=[16]",
-        "network.integrate=[16]",
-    ];
     let mut train = Command::new(RECALL);
     train.args(["train", "--quiet", "--run-name", "tiny"]).current_dir(dir);
-    for set in sets {
+    for set in support::TINY_RUN {
         train.args(["--set", set]);
     }
     train.args(extra);

@@ -2,6 +2,8 @@
 //! input and output, config errors, and a tiny training run that writes a complete run
 //! directory whose dynamics signature `recall env signature` prints too.
 
+mod support;
+
 use std::io::Write;
 use std::path::Path;
 use std::process::{Command, Output, Stdio};
@@ -148,32 +150,8 @@ fn a_malformed_listen_endpoint_is_refused_before_the_run_directory_is_made() {
 #[test]
 fn a_tiny_training_run_writes_its_run_directory() {
     let dir = tempfile::tempdir().unwrap();
-    let args = [
-        "train",
-        "--quiet",
-        "--run-name",
-        "tiny",
-        "--set",
-        "train.total_steps=600",
-        "--set",
-        "train.start_steps=200",
-        "--set",
-        "train.update_after=200",
-        "--set",
-        "train.steps_per_epoch=300",
-        "--set",
-        "train.test_episodes=1",
-        "--set",
-        "algo.batch_size=16",
-        "--set",
-        "network.memory_pre=[16]",
-        "--set",
-        "network.memory_size=16",
-        "--set",
-        "network.current=[16]",
-        "--set",
-        "network.integrate=[16]",
-    ];
+    let mut args = vec!["train", "--quiet", "--run-name", "tiny"];
+    args.extend(support::TINY_RUN.iter().flat_map(|set| ["--set", set]));
     let out = recall(&args, dir.path());
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let run = dir.path().join("runs/tiny");

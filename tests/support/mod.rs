@@ -1,6 +1,23 @@
 //! What several of the root tests share.
+// Each test binary uses a part of it.
+#![allow(dead_code)]
 
 pub mod processes;
+
+/// The `--set`s of a two-epoch LSTM-TD3 run on Pendulum with small networks: 600 steps,
+/// epochs of 300, one test episode.
+pub const TINY_RUN: [&str; 10] = [
+    "train.total_steps=600",
+    "train.start_steps=200",
+    "train.update_after=200",
+    "train.steps_per_epoch=300",
+    "train.test_episodes=1",
+    "algo.batch_size=16",
+    "network.memory_pre=[16]",
+    "network.memory_size=16",
+    "network.current=[16]",
+    "network.integrate=[16]",
+];
 
 use std::path::PathBuf;
 use std::process::Command;

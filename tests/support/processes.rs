@@ -1,8 +1,6 @@
 //! Real `recall` (and Python) processes for the tests that cross process boundaries:
 //! started with their output in files, killed when the test ends, and their logs' tails
 //! shown when it fails; and the metrics `recall watch --json` prints.
-// Each test binary uses a part of it.
-#![allow(dead_code)]
 
 use std::ffi::OsStr;
 use std::fs::File;
