@@ -14,6 +14,7 @@
 
 use candle_core::backprop::GradStore;
 use candle_core::{CpuStorage, InplaceOp1, InplaceOp2, Layout, Tensor, Var, bail};
+use multiversion::multiversion;
 use recall_nn::kernels::with_host;
 use recall_nn::{Checkpoint, Params};
 
@@ -58,6 +59,40 @@ struct Slot {
     pending: bool,
 }
 
+/// One parameter's values, gradient and moments before a step.
+struct Current<'a> {
+    p: &'a [f32],
+    g: &'a [f32],
+    m: &'a [f32],
+    v: &'a [f32],
+}
+
+/// Where a step's candidate moments and values go.
+struct Next<'a> {
+    m: &'a mut [f32],
+    v: &'a mut [f32],
+    p: &'a mut [f32],
+}
+
+/// Writes one parameter's candidate moments and values; returns how many are not finite.
+/// Compiled for AVX2+FMA beside the baseline: the same bits, in wider registers.
+#[multiversion(targets("x86_64+avx+avx2+fma"))]
+fn adam_candidates(now: Current, next: Next, step_size: f32, inv_sqrt_c2: f32) -> u32 {
+    // Equal-length slices let the compiler drop bounds checks and vectorise.
+    let n = now.p.len();
+    let (p, g, m, v) = (now.p, &now.g[..n], &now.m[..n], &now.v[..n]);
+    let (next_m, next_v, next_p) = (&mut next.m[..n], &mut next.v[..n], &mut next.p[..n]);
+    let mut non_finite = 0u32;
+    for k in 0..n {
+        let m1 = BETA1 * m[k] + (1.0 - BETA1) * g[k];
+        let v1 = BETA2 * v[k] + (1.0 - BETA2) * g[k] * g[k];
+        let p1 = p[k] - step_size * m1 / (v1.sqrt() * inv_sqrt_c2 + EPS);
+        non_finite += u32::from(!(p1.is_finite() & m1.is_finite() & v1.is_finite()));
+        (next_m[k], next_v[k], next_p[k]) = (m1, v1, p1);
+    }
+    non_finite
+}
+
 impl Adam {
     pub fn new(params: &[&Params], lr: f64) -> Self {
         let slots = params
@@ -95,19 +130,12 @@ impl Adam {
             let Slot { var, m, v, next_m, next_v, next_p, .. } = slot;
             let non_finite = with_host(var.as_tensor(), |p| {
                 with_host(grad, |g| {
-                    // Equal-length slices let the compiler drop bounds checks and vectorise.
-                    let n = p.len();
-                    let (g, m, v) = (&g[..n], &m[..n], &v[..n]);
-                    let (next_m, next_v, next_p) = (&mut next_m[..n], &mut next_v[..n], &mut next_p[..n]);
-                    let mut non_finite = 0u32;
-                    for k in 0..n {
-                        let m1 = BETA1 * m[k] + (1.0 - BETA1) * g[k];
-                        let v1 = BETA2 * v[k] + (1.0 - BETA2) * g[k] * g[k];
-                        let p1 = p[k] - step_size * m1 / (v1.sqrt() * inv_sqrt_c2 + EPS);
-                        non_finite += u32::from(!(p1.is_finite() & m1.is_finite() & v1.is_finite()));
-                        (next_m[k], next_v[k], next_p[k]) = (m1, v1, p1);
-                    }
-                    non_finite
+                    adam_candidates(
+                        Current { p, g, m, v },
+                        Next { m: next_m, v: next_v, p: next_p },
+                        step_size,
+                        inv_sqrt_c2,
+                    )
                 })
             })??;
             finite &= non_finite == 0;

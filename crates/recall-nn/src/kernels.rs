@@ -14,13 +14,16 @@
 //! | --- | --- | --- |
 //! | [`linear`] | `x [N, in]`, `W [out, in]`, `b [out]` | `act(x W^T + b) [N, out]` |
 //!
-//! The matrix products themselves are candle's, on gemm's kernels; [`matrix_kernel`] names
-//! the one this machine runs.
+//! The matrix products are gemm's, called with candle's parameters but into buffers that are
+//! not zero-filled first ([`matmul_into`]); [`matrix_kernel`] names the kernel this machine
+//! runs. The elementwise loops are compiled twice, for the x86-64 baseline (SSE2) and for
+//! AVX2+FMA, and `multiversion` picks one at run time: the same IEEE operations in wider
+//! registers, so both give the same bits (Rust never fuses a multiply and an add by itself).
 
-use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp3, Device, Layout, Result, Shape, Storage, Tensor, bail};
+use multiversion::multiversion;
 
-/// The matrix-product kernel candle's CPU backend runs on this machine, chosen at run time
+/// The matrix-product kernel gemm runs on this machine (for [`matmul_into`]), chosen at run time
 /// as gemm 0.19 chooses (`init_gemm_fn`): `avx512f` (compiled in through gemm's `x86-v4`
 /// feature), else `fma`, else `scalar`; elsewhere than x86-64, the architecture's name.
 /// Each kernel sums a product's terms in its own order, so a seed and config give the same
@@ -52,6 +55,7 @@ pub enum Activation {
 }
 
 impl Activation {
+    #[inline(always)]
     fn apply(self, x: f32) -> f32 {
         match self {
             Activation::Identity => x,
@@ -108,14 +112,17 @@ pub fn tanh(x: f32) -> f32 {
     2.0 / (1.0 + exp(-2.0 * x)) - 1.0
 }
 
-/// Applies [`sigmoid`] to every entry.
+/// Applies [`sigmoid`] to every entry. Inlined into its callers, so it runs at their
+/// instruction set (the recurrence's steps are compiled for AVX2+FMA as well).
+#[inline(always)]
 pub fn sigmoid_in_place(xs: &mut [f32]) {
     for x in xs {
         *x = sigmoid(*x);
     }
 }
 
-/// Applies [`tanh`] to every entry.
+/// Applies [`tanh`] to every entry; inlined like [`sigmoid_in_place`].
+#[inline(always)]
 pub fn tanh_in_place(xs: &mut [f32]) {
     for x in xs {
         *x = tanh(*x);
@@ -129,16 +136,79 @@ pub fn linear(x: &Tensor, w: &Tensor, b: &Tensor, activation: Activation) -> Res
 
 /// `lhs @ rhs` for host matrices addressed by layouts (offsets and transposes allowed),
 /// without copying either operand.
-pub(crate) fn matmul(lhs: &CpuStorage, lhs_l: &Layout, rhs: &CpuStorage, rhs_l: &Layout) -> Result<Vec<f32>> {
+pub(crate) fn matmul(lhs: &[f32], lhs_l: &Layout, rhs: &[f32], rhs_l: &Layout) -> Result<Vec<f32>> {
+    let mut out = Vec::new();
+    matmul_into(&mut out, lhs, lhs_l, rhs, rhs_l)?;
+    Ok(out)
+}
+
+/// [`matmul`] into `out`, whose allocation is reused: its old entries are dropped, never read.
+///
+/// This calls gemm as candle's CPU backend does (`dst = 1 · lhs rhs`, the destination not
+/// read, one thread), so the products are bit-identical to candle's, but writes into memory
+/// it has not zero-filled first: candle's own matmul fills every output with zeros that the
+/// product then overwrites.
+#[allow(unsafe_code)]
+pub(crate) fn matmul_into(out: &mut Vec<f32>, lhs: &[f32], lhs_l: &Layout, rhs: &[f32], rhs_l: &Layout) -> Result<()> {
     let (m, k) = lhs_l.shape().dims2()?;
     let (k_rhs, n) = rhs_l.shape().dims2()?;
     if k != k_rhs {
         bail!("matmul: [{m}, {k}] @ [{k_rhs}, {n}]");
     }
-    match lhs.matmul(rhs, (1, m, n, k), lhs_l, rhs_l)? {
-        CpuStorage::F32(out) => Ok(out),
-        _ => bail!("matmul: expected f32 operands"),
+    let lhs = addressed(lhs, lhs_l, "matmul lhs")?;
+    let rhs = addressed(rhs, rhs_l, "matmul rhs")?;
+    out.clear();
+    if k == 0 {
+        out.resize(m * n, 0.0);
+        return Ok(());
     }
+    out.reserve(m * n);
+    let (lhs_rs, lhs_cs) = (lhs_l.stride()[0] as isize, lhs_l.stride()[1] as isize);
+    let (rhs_rs, rhs_cs) = (rhs_l.stride()[0] as isize, rhs_l.stride()[1] as isize);
+    // SAFETY: `addressed` checked that every entry the two layouts address lies inside its
+    // slice; the destination is `m · n` entries of `out`'s spare capacity, row-major. With
+    // `read_dst` false gemm writes every destination entry (k >= 1) and reads none, so all
+    // `m · n` are initialised when `set_len` runs.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            out.spare_capacity_mut().as_mut_ptr().cast::<f32>(),
+            1,
+            n as isize,
+            false,
+            lhs.as_ptr(),
+            lhs_cs,
+            lhs_rs,
+            rhs.as_ptr(),
+            rhs_cs,
+            rhs_rs,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+        out.set_len(m * n);
+    }
+    Ok(())
+}
+
+/// The data from a 2-D layout's first entry on, after checking that every entry the layout
+/// addresses lies inside it.
+fn addressed<'a>(data: &'a [f32], layout: &Layout, what: &str) -> Result<&'a [f32]> {
+    let (rows, columns) = layout.shape().dims2()?;
+    let start = layout.start_offset();
+    if rows * columns == 0 {
+        return Ok(&data[start.min(data.len())..]);
+    }
+    let last = start + (rows - 1) * layout.stride()[0] + (columns - 1) * layout.stride()[1];
+    if last >= data.len() {
+        bail!("{what}: layout {:?} reaches past the {} entries of its storage", layout, data.len());
+    }
+    Ok(&data[start..])
 }
 
 /// Runs `f` on a tensor's CPU storage and layout.
@@ -170,6 +240,7 @@ pub fn with_host<R>(tensor: &Tensor, f: impl FnOnce(&[f32]) -> R) -> Result<R> {
 }
 
 /// Sums the rows of `grad [N, F]` into `[F]`, in row order.
+#[multiversion(targets("x86_64+avx+avx2+fma"))]
 pub(crate) fn column_sums(grad: &[f32], columns: usize) -> Vec<f32> {
     let mut sums = vec![0.0f32; columns];
     for row in grad.chunks_exact(columns) {
@@ -178,6 +249,42 @@ pub(crate) fn column_sums(grad: &[f32], columns: usize) -> Vec<f32> {
         }
     }
     sums
+}
+
+/// `y += b` on every row of `y`.
+#[multiversion(targets("x86_64+avx+avx2+fma"))]
+fn add_bias(y: &mut [f32], b: &[f32]) {
+    for row in y.chunks_exact_mut(b.len()) {
+        for (y, b) in row.iter_mut().zip(b) {
+            *y += b;
+        }
+    }
+}
+
+/// `y = relu(y + b)` on every row of `y`.
+#[multiversion(targets("x86_64+avx+avx2+fma"))]
+fn add_bias_relu(y: &mut [f32], b: &[f32]) {
+    for row in y.chunks_exact_mut(b.len()) {
+        for (y, b) in row.iter_mut().zip(b) {
+            *y = Activation::Relu.apply(*y + b);
+        }
+    }
+}
+
+/// The upstream gradient `g` where the ReLU's output `y` is positive, 0 elsewhere.
+#[multiversion(targets("x86_64+avx+avx2+fma"))]
+fn relu_mask(y: &[f32], g: &[f32]) -> Vec<f32> {
+    y.iter().zip(g).map(|(&y, &g)| if y > 0.0 { g } else { 0.0 }).collect()
+}
+
+/// `a @ b`, or `a^T @ b` with `transpose_a`, of host tensors, as an untracked tensor.
+fn product(a: &Tensor, transpose_a: bool, b: &Tensor) -> Result<Tensor> {
+    let data = with_storage(a, |a_s, a_l| {
+        let a_l = if transpose_a { a_l.transpose(0, 1)? } else { a_l.clone() };
+        with_storage(b, |b_s, b_l| matmul(a_s.as_slice()?, &a_l, b_s.as_slice()?, b_l))
+    })?;
+    let rows = if transpose_a { a.dim(1)? } else { a.dim(0)? };
+    Tensor::from_vec(data, (rows, b.dim(1)?), &Device::Cpu)
 }
 
 struct LinearOp(Activation);
@@ -205,11 +312,10 @@ impl CustomOp3 for LinearOp {
         if b.len() != out_dim {
             bail!("{}: bias has {} entries for {out_dim} outputs", self.name(), b.len());
         }
-        let mut y = matmul(xs, xl, ws, &wl.transpose(0, 1)?)?;
-        for row in y.chunks_exact_mut(out_dim) {
-            for (y, b) in row.iter_mut().zip(b) {
-                *y = self.0.apply(*y + b);
-            }
+        let mut y = matmul(xs.as_slice()?, xl, ws.as_slice()?, &wl.transpose(0, 1)?)?;
+        match self.0 {
+            Activation::Identity => add_bias(&mut y, b),
+            Activation::Relu => add_bias_relu(&mut y, b),
         }
         Ok((CpuStorage::F32(y), Shape::from((rows, out_dim))))
     }
@@ -227,14 +333,12 @@ impl CustomOp3 for LinearOp {
         let g = match self.0 {
             Activation::Identity => grad.contiguous()?,
             Activation::Relu => {
-                let masked = with_host(res, |y| {
-                    with_host(grad, |g| y.iter().zip(g).map(|(&y, &g)| if y > 0.0 { g } else { 0.0 }).collect())
-                })??;
+                let masked = with_host(res, |y| with_host(grad, |g| relu_mask(y, g)))??;
                 Tensor::from_vec(masked, (rows, out_dim), &Device::Cpu)?
             }
         };
-        let dx = if x.track_op() { Some(g.matmul(&w.detach())?) } else { None };
-        let dw = if w.track_op() { Some(g.t()?.matmul(&x.detach())?) } else { None };
+        let dx = if x.track_op() { Some(product(&g, false, w)?) } else { None };
+        let dw = if w.track_op() { Some(product(&g, true, x)?) } else { None };
         let db = if b.track_op() {
             Some(Tensor::from_vec(with_host(&g, |g| column_sums(g, out_dim))?, out_dim, &Device::Cpu)?)
         } else {
@@ -244,8 +348,29 @@ impl CustomOp3 for LinearOp {
     }
 }
 
+/// Inputs and comparisons for the kernels' tests.
+#[cfg(test)]
+pub(crate) mod test_data {
+    /// Entries in [-1, 1) from a fixed linear congruential sequence.
+    pub(crate) fn entries(n: usize, seed: u32) -> Vec<f32> {
+        let mut state = seed;
+        (0..n)
+            .map(|_| {
+                state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                (state >> 8) as f32 / (1u32 << 23) as f32 - 1.0
+            })
+            .collect()
+    }
+
+    /// The bit patterns of `xs`, to compare floats exactly (NaN included).
+    pub(crate) fn bits(xs: &[f32]) -> Vec<u32> {
+        xs.iter().map(|x| x.to_bits()).collect()
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    use super::test_data::{bits, entries};
     use super::*;
 
     #[test]
@@ -271,6 +396,57 @@ mod tests {
             assert!((tanh(x) as f64 - (x as f64).tanh()).abs() < 2e-7, "tanh({x})");
             x += 0.0071;
         }
+    }
+
+    /// An offset lhs and a transposed rhs, as the linear layer and the recurrence address
+    /// them, into a reused buffer that holds garbage: candle's matmul to the bit.
+    #[test]
+    fn matmul_into_gives_candles_bits_in_a_reused_buffer() -> Result<()> {
+        let dev = Device::Cpu;
+        let (m, k, n, offset) = (37, 29, 19, 11);
+        let lhs_data = entries(offset + m * k, 1);
+        let rhs_data = entries(n * k, 2);
+        let lhs = Tensor::from_slice(&lhs_data[offset..], (m, k), &dev)?;
+        let rhs = Tensor::from_slice(&rhs_data, (n, k), &dev)?;
+        let candle: Vec<f32> = lhs.matmul(&rhs.t()?)?.flatten_all()?.to_vec1()?;
+
+        let mut out = vec![f32::NAN; 3 * m * n];
+        let lhs_l = Layout::contiguous_with_offset((m, k), offset);
+        let rhs_l = Layout::contiguous((n, k)).transpose(0, 1)?;
+        matmul_into(&mut out, &lhs_data, &lhs_l, &rhs_data, &rhs_l)?;
+        assert_eq!(bits(&out), bits(&candle));
+        // A product with nothing to sum is zeros, not what the buffer held.
+        let empty = Layout::contiguous((m, 0));
+        matmul_into(&mut out, &[], &empty, &[], &Layout::contiguous((0, n)))?;
+        assert_eq!(out, vec![0.0; m * n]);
+        Ok(())
+    }
+
+    #[test]
+    fn a_layout_past_its_storage_is_an_error() {
+        let data = entries(12, 3);
+        let err = matmul(&data, &Layout::contiguous_with_offset((3, 4), 1), &data, &Layout::contiguous((4, 3)));
+        assert!(err.unwrap_err().to_string().contains("reaches past the 12 entries"));
+        let err = matmul(&data, &Layout::contiguous((3, 4)), &data, &Layout::contiguous((3, 4)));
+        assert!(err.unwrap_err().to_string().contains("[3, 4] @ [3, 4]"));
+    }
+
+    /// The bias and ReLU loops, dispatched (AVX2+FMA where the CPU has it), give the bits of
+    /// the scalar functions compiled for the baseline.
+    #[test]
+    fn the_dispatched_loops_give_the_scalar_bits() {
+        let (y, b) = (entries(13 * 7, 4), entries(7, 5));
+        let mut biased = y.clone();
+        add_bias_relu(&mut biased, &b);
+        let scalar: Vec<f32> =
+            y.chunks(7).flat_map(|row| row.iter().zip(&b).map(|(y, b)| Activation::Relu.apply(y + b))).collect();
+        assert_eq!(bits(&biased), bits(&scalar));
+        let g = entries(13 * 7, 6);
+        let masked: Vec<f32> = biased.iter().zip(&g).map(|(&y, &g)| if y > 0.0 { g } else { 0.0 }).collect();
+        assert_eq!(bits(&relu_mask(&biased, &g)), bits(&masked));
+        let mut sums = vec![0.0f32; 7];
+        g.chunks(7).for_each(|row| sums.iter_mut().zip(row).for_each(|(s, g)| *s += g));
+        assert_eq!(bits(&column_sums(&g, 7)), bits(&sums));
     }
 
     /// `relu(x W^T + b)` and its gradients, worked by hand for a 2×2 case.

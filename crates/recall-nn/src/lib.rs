@@ -39,7 +39,8 @@
 //! Every parameter is drawn from a seeded `ChaCha8Rng` ([`SeededInit`]) and every random
 //! input (noise) comes from the caller's seeded generators, so on one machine the same seed
 //! gives bitwise the same networks and updates.
-#![forbid(unsafe_code)]
+// The one unsafe block is the call into gemm in `kernels::matmul_into`.
+#![deny(unsafe_code)]
 
 pub mod actor;
 pub mod checkpoint;

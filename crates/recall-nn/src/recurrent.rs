@@ -26,8 +26,11 @@ use std::sync::{Arc, Mutex};
 
 use crate::spec::MemoryCell;
 use candle_core::{CpuStorage, CustomOp3, Device, Layout, Result, Shape, Tensor, bail};
+use multiversion::multiversion;
 
-use crate::kernels::{column_sums, contiguous_f32, matmul, sigmoid_in_place, tanh_in_place, with_host, with_storage};
+use crate::kernels::{
+    column_sums, contiguous_f32, matmul, matmul_into, sigmoid_in_place, tanh_in_place, with_host, with_storage,
+};
 
 /// Runs the cell over `xp` for the given per-sample step counts; see the module documentation.
 pub(crate) fn recurrence(
@@ -55,7 +58,7 @@ struct Recurrence {
 /// What the backward pass needs from the forward pass.
 struct Trace {
     /// `[T + 1, B, H]`: `h` before step 0 (zeros), then after every step.
-    h: CpuStorage,
+    h: Vec<f32>,
     /// `[T + 1, B, H]`: the LSTM cell state, like `h`; empty for the GRU.
     c: Vec<f32>,
     /// `[T, B, S·H]`: per step and sample, the activations the cell's backward reads
@@ -128,17 +131,18 @@ impl CustomOp3 for Recurrence {
         let mut h = vec![0.0f32; (d.steps + 1) * bh];
         let mut c = if lstm { vec![0.0f32; (d.steps + 1) * bh] } else { Vec::new() };
         let mut saved = vec![0.0f32; if self.record { d.steps * d.batch * su } else { su }];
-        let mut hh = vec![0.0f32; d.batch * gh];
+        let w_hh = w_s.as_slice::<f32>()?;
+        let mut hh = Vec::with_capacity(d.batch * gh);
         for t in 0..d.steps {
             // hh = h_{t-1} W_hh^T + b_hh; h_{-1} = 0, so step 0 needs no matmul.
             if t == 0 {
-                hh.chunks_exact_mut(gh).for_each(|row| row.copy_from_slice(b_hh));
+                (0..d.batch).for_each(|_| hh.extend_from_slice(b_hh));
             } else {
                 let h_prev = Layout::contiguous_with_offset((d.batch, hidden), t * bh);
-                let p = matmul_buffer(&mut h, &h_prev, w_s, &w_t)?;
-                for (row, p_row) in hh.chunks_exact_mut(gh).zip(p.chunks_exact(gh)) {
-                    for ((v, p), b) in row.iter_mut().zip(p_row).zip(b_hh) {
-                        *v = p + b;
+                matmul_into(&mut hh, &h, &h_prev, w_hh, &w_t)?;
+                for row in hh.chunks_exact_mut(gh) {
+                    for (v, b) in row.iter_mut().zip(b_hh) {
+                        *v += b;
                     }
                 }
             }
@@ -166,8 +170,7 @@ impl CustomOp3 for Recurrence {
         }
         let out = h[d.steps * bh..].to_vec();
         if self.record {
-            *self.trace.lock().expect("the trace lock is never poisoned") =
-                Some(Trace { h: CpuStorage::F32(h), c, saved });
+            *self.trace.lock().expect("the trace lock is never poisoned") = Some(Trace { h, c, saved });
         }
         Ok((CpuStorage::F32(out), Shape::from((d.batch, hidden))))
     }
@@ -188,7 +191,6 @@ impl CustomOp3 for Recurrence {
         let d = self.dims(rows)?;
         let (bh, su) = (d.batch * hidden, self.saved_per_unit() * hidden);
         let lstm = self.cell == MemoryCell::Lstm;
-        let h_trace = trace.h.as_slice::<f32>()?;
 
         // dh and dc: the loss gradient with respect to the state after the current step.
         let mut dh = with_host(grad, |g| g.to_vec())?;
@@ -197,6 +199,7 @@ impl CustomOp3 for Recurrence {
         // the hidden projection (d_hh); they differ only in the GRU's candidate gate.
         let mut d_x = vec![0.0f32; rows * gh];
         let mut d_hh = if lstm { Vec::new() } else { vec![0.0f32; rows * gh] };
+        let mut d_prev = Vec::with_capacity(bh);
         for t in (0..d.steps).rev() {
             for b in (0..d.batch).filter(|&b| t < self.steps[b]) {
                 let r = t * d.batch + b;
@@ -207,22 +210,20 @@ impl CustomOp3 for Recurrence {
                     let c_prev = &trace.c[t * bh + b * hidden..][..hidden];
                     lstm_step_backward(saved, c_prev, dh_b, &mut dc[b * hidden..][..hidden], d_x_b);
                 } else {
-                    let h_prev = &h_trace[t * bh + b * hidden..][..hidden];
+                    let h_prev = &trace.h[t * bh + b * hidden..][..hidden];
                     gru_step_backward(saved, h_prev, dh_b, d_x_b, &mut d_hh[r * gh..][..gh]);
                 }
             }
             if t > 0 {
                 // The path through h_{t-1} W_hh^T: dh_{t-1} += d_hh_t W_hh.
                 let d_hh_t = Layout::contiguous_with_offset((d.batch, gh), t * d.batch * gh);
-                let d_hidden = if lstm { &mut d_x } else { &mut d_hh };
-                let p = with_storage(w_hh, |ws, wl| matmul_buffer(d_hidden, &d_hh_t, ws, wl))?;
-                dh.iter_mut().zip(p).for_each(|(dh, p)| *dh += p);
+                let d_hidden = if lstm { &d_x } else { &d_hh };
+                with_storage(w_hh, |ws, wl| matmul_into(&mut d_prev, d_hidden, &d_hh_t, ws.as_slice()?, wl))?;
+                dh.iter_mut().zip(&d_prev).for_each(|(dh, p)| *dh += p);
             }
         }
         // The LSTM's hidden-projection gradients are its input-projection ones.
-        let d_x = CpuStorage::F32(d_x);
-        let d_hh = (!lstm).then_some(CpuStorage::F32(d_hh));
-        let d_hidden = d_hh.as_ref().unwrap_or(&d_x);
+        let d_hidden = if lstm { &d_x } else { &d_hh };
         let dw = if w_hh.track_op() {
             // dW_hh = sum over steps t >= 1 of d_hh_t^T h_{t-1}, as one matmul over those rows.
             let later = (d.steps - 1) * d.batch;
@@ -237,31 +238,16 @@ impl CustomOp3 for Recurrence {
         } else {
             None
         };
-        let db = if b_hh.track_op() {
-            Some(Tensor::from_vec(column_sums(d_hidden.as_slice::<f32>()?, gh), gh, &Device::Cpu)?)
-        } else {
-            None
-        };
-        let dxp = match (xp.track_op(), d_x) {
-            (true, CpuStorage::F32(d_x)) => Some(Tensor::from_vec(d_x, (rows, gh), &Device::Cpu)?),
-            _ => None,
-        };
+        let db =
+            if b_hh.track_op() { Some(Tensor::from_vec(column_sums(d_hidden, gh), gh, &Device::Cpu)?) } else { None };
+        let dxp = if xp.track_op() { Some(Tensor::from_vec(d_x, (rows, gh), &Device::Cpu)?) } else { None };
         Ok((dxp, dw, db))
     }
 }
 
-/// `buffer[layout] @ rhs`, lending the host buffer to candle's matmul without copying it.
-fn matmul_buffer(buffer: &mut Vec<f32>, layout: &Layout, rhs: &CpuStorage, rhs_l: &Layout) -> Result<Vec<f32>> {
-    let storage = CpuStorage::F32(std::mem::take(buffer));
-    let product = matmul(&storage, layout, rhs, rhs_l);
-    if let CpuStorage::F32(data) = storage {
-        *buffer = data;
-    }
-    product
-}
-
 /// One LSTM step for one sample: `h`, `c` hold the previous state and receive the new one;
 /// `saved` receives `i f g o tanh(c')`.
+#[multiversion(targets("x86_64+avx+avx2+fma"))]
 fn lstm_step(x: &[f32], hh: &[f32], h: &mut [f32], c: &mut [f32], saved: &mut [f32]) {
     let n = h.len();
     let (gates, tanh_c) = saved.split_at_mut(4 * n);
@@ -288,6 +274,7 @@ fn lstm_step(x: &[f32], hh: &[f32], h: &mut [f32], c: &mut [f32], saved: &mut [f
 /// new `h'`, `c'`; on exit `dc` is the gradient with respect to the previous `c` and `dh` is
 /// zero (the previous `h` acts only through the hidden projection, added by the caller).
 /// `d_gates` receives the gradients of the four pre-activations.
+#[multiversion(targets("x86_64+avx+avx2+fma"))]
 fn lstm_step_backward(saved: &[f32], c_prev: &[f32], dh: &mut [f32], dc: &mut [f32], d_gates: &mut [f32]) {
     let n = dh.len();
     let (i, rest) = saved.split_at(n);
@@ -310,6 +297,7 @@ fn lstm_step_backward(saved: &[f32], c_prev: &[f32], dh: &mut [f32], dc: &mut [f
 
 /// One GRU step for one sample: `h` holds the previous state and receives the new one;
 /// `saved` receives `r z n (h W_hn^T + b_hn)`.
+#[multiversion(targets("x86_64+avx+avx2+fma"))]
 fn gru_step(x: &[f32], hh: &[f32], h: &mut [f32], saved: &mut [f32]) {
     let n = h.len();
     let (rz, rest) = saved.split_at_mut(2 * n);
@@ -333,6 +321,7 @@ fn gru_step(x: &[f32], hh: &[f32], h: &mut [f32], saved: &mut [f32]) {
 /// on exit the part of the gradient with respect to the previous `h` that does not go
 /// through the hidden projection (`dh' ∘ z`). `d_x` receives the gradients of the input
 /// projection `[r z n]`, `d_hh` those of the hidden projection (`n`'s is scaled by `r`).
+#[multiversion(targets("x86_64+avx+avx2+fma"))]
 fn gru_step_backward(saved: &[f32], h_prev: &[f32], dh: &mut [f32], d_x: &mut [f32], d_hh: &mut [f32]) {
     let n = dh.len();
     let (r, rest) = saved.split_at(n);
@@ -349,5 +338,52 @@ fn gru_step_backward(saved: &[f32], h_prev: &[f32], dh: &mut [f32], d_x: &mut [f
         d_hh[n + j] = dz;
         d_hh[2 * n + j] = d_cand * r[j];
         dh[j] *= z[j];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{lstm_step, lstm_step_backward};
+    use crate::kernels::test_data::{self, bits};
+    use crate::kernels::{sigmoid, tanh};
+
+    /// Entries in [-2, 2): pre-activations reach both tails of the gates.
+    fn entries(n: usize, seed: u32) -> Vec<f32> {
+        test_data::entries(n, seed).into_iter().map(|x| 2.0 * x).collect()
+    }
+
+    /// The LSTM step and its backward, dispatched (AVX2+FMA where the CPU has it), give the
+    /// bits of the equations evaluated one unit at a time by the scalar functions.
+    #[test]
+    fn the_dispatched_lstm_step_gives_the_scalar_bits() {
+        let n = 37;
+        let (x, hh) = (entries(4 * n, 1), entries(4 * n, 2));
+        let (mut h, mut c, mut saved) = (entries(n, 3), entries(n, 4), vec![0.0f32; 5 * n]);
+        let c_prev = c.clone();
+        lstm_step(&x, &hh, &mut h, &mut c, &mut saved);
+        let pre = |gate: usize, j: usize| x[gate * n + j] + hh[gate * n + j];
+        for j in 0..n {
+            let (i, f, g, o) = (sigmoid(pre(0, j)), sigmoid(pre(1, j)), tanh(pre(2, j)), sigmoid(pre(3, j)));
+            let c_new = f * c_prev[j] + i * g;
+            assert_eq!(bits(&[c[j], h[j]]), bits(&[c_new, o * tanh(c_new)]), "unit {j}");
+        }
+
+        let (mut dh, mut dc, mut d_gates) = (entries(n, 5), entries(n, 6), vec![0.0f32; 4 * n]);
+        let (dh0, dc0) = (dh.clone(), dc.clone());
+        lstm_step_backward(&saved, &c_prev, &mut dh, &mut dc, &mut d_gates);
+        let s = |k: usize, j: usize| saved[k * n + j];
+        for j in 0..n {
+            let (i, f, g, o, tc) = (s(0, j), s(1, j), s(2, j), s(3, j), s(4, j));
+            let dc_new = dc0[j] + dh0[j] * o * (1.0 - tc * tc);
+            let want = [
+                dc_new * g * i * (1.0 - i),
+                dc_new * c_prev[j] * f * (1.0 - f),
+                dc_new * i * (1.0 - g * g),
+                dh0[j] * tc * o * (1.0 - o),
+            ];
+            let got = [d_gates[j], d_gates[n + j], d_gates[2 * n + j], d_gates[3 * n + j]];
+            assert_eq!(bits(&got), bits(&want), "unit {j}");
+            assert_eq!(bits(&[dc[j], dh[j]]), bits(&[dc_new * f, 0.0]), "unit {j}");
+        }
     }
 }

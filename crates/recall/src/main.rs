@@ -15,7 +15,6 @@ use tracing_subscriber::layer::SubscriberExt;
 use tracing_subscriber::util::SubscriberInitExt;
 
 fn main() -> std::process::ExitCode {
-    matrix_products_on_one_thread();
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     keep_tensor_buffers_on_the_heap();
     let cli = cli::Cli::parse();
@@ -48,19 +47,6 @@ fn closed_pipe(error: &anyhow::Error) -> bool {
     error.chain().any(|cause| {
         cause.downcast_ref::<std::io::Error>().is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
     })
-}
-
-/// Candle splits each matrix product over `RAYON_NUM_THREADS` threads (all cores when
-/// unset); at the paper's sizes the split costs more than it saves (docs/benchmarks.md), so
-/// products run on one thread and `train.threads` parallelises the update instead. A value
-/// the user exported wins.
-#[allow(unsafe_code)]
-fn matrix_products_on_one_thread() {
-    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        // SAFETY: the first thing `main` does; no other thread exists yet to read the
-        // environment.
-        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
-    }
 }
 
 /// Candle makes a new buffer for every tensor of an update, many of them hundreds of kB at
